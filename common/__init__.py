@@ -1,0 +1,1 @@
+"""Task-independent DAgger machinery shared by path2d and franka_pick."""

@@ -1,0 +1,52 @@
+"""Checkpoints: one dict with the weights and everything needed to rebuild and run them."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from common.fileio import atomic_write_bytes
+
+CHECKPOINT_FORMAT = "dagger-checkpoint/1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt or belongs to another task."""
+
+
+def save_checkpoint(path: str | Path, **content: Any) -> bytes:
+    """Atomically write a checkpoint dict and return its bytes.
+
+    Args:
+        path: destination file.
+        content: task, env, expert, policy (builder kwargs), state_dict, config, iteration, metrics.
+    """
+    buffer = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, **content}, buffer)
+    data = buffer.getvalue()
+    atomic_write_bytes(path, data)
+    return data
+
+
+def load_checkpoint(path: str | Path, task: str) -> dict[str, Any]:
+    """Read a checkpoint safely (weights_only) and check it belongs to `task`.
+
+    Raises:
+        CheckpointError: naming the file and the problem.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many types for truncated, random or unsafe files
+        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"{path}: not a readable checkpoint ({reason[:120]})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a checkpoint of this project (format {CHECKPOINT_FORMAT} expected)")
+    if ckpt.get("task") != task:
+        raise CheckpointError(f"{path}: checkpoint of task {ckpt.get('task')!r}, expected {task!r}")
+    return ckpt

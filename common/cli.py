@@ -1,0 +1,65 @@
+"""Command lines from dataclasses, and one-line errors instead of tracebacks."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+C = TypeVar("C")
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse prints the whole usage before the error
+        fail(message, self.prog)
+
+
+def fail(message: str, prog: str | None = None) -> None:
+    """Print `prog: error: message` on one line to stderr and exit with status 2."""
+    prog = prog or sys.argv[0]
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def parse_config(cls: type[C], description: str, argv: list[str] | None = None, prog: str | None = None) -> C:
+    """Build `cls` from the command line: every field is a flag showing its help and default.
+
+    A field whose metadata has positional=True is a positional argument; "choices" restricts
+    its values. Bad values, including those that `cls.__post_init__` rejects with ValueError,
+    end the program with one line on stderr and exit code 2.
+    """
+    parser = _OneLineParser(
+        prog=prog, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    for f in dataclasses.fields(cls):
+        meta = f.metadata
+        kwargs: dict[str, Any] = {"help": meta.get("help", "")}
+        if meta.get("positional"):
+            parser.add_argument(f.name, type=type(f.default) if f.default is not None else str, **kwargs)
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(f.default, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, **kwargs)
+        else:
+            kind = meta.get("type") or type(f.default)
+            if f.default is None:
+                kind = meta.get("type", str)
+            parser.add_argument(flag, type=kind, default=f.default, choices=meta.get("choices"), **kwargs)
+    args = vars(parser.parse_args(argv))
+    try:
+        return cls(**args)
+    except ValueError as e:
+        fail(str(e), parser.prog)
+    raise AssertionError("unreachable")
+
+
+def guarded(main: Callable[[], None], errors: tuple[type[BaseException], ...]) -> None:
+    """Run `main`; an expected error becomes one line on stderr and exit code 2."""
+    try:
+        main()
+    except errors as e:
+        fail(str(e))
+    except KeyboardInterrupt:
+        fail("interrupted")

@@ -1,0 +1,93 @@
+"""Shared body of every task's replay and demo_expert scripts: run seeded episodes, report them."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from common.fileio import atomic_write_bytes
+from common.plots import plot_error_curves
+from common.rollout import Actor, evaluate, summarize
+from common.task import Task
+
+
+@dataclass
+class EpisodesConfig:
+    """Which episodes to run and what to record."""
+
+    episodes: int = field(default=15, metadata={"help": "number of episodes; episode k uses seed SEED + k"})
+    seed: int = field(default=0, metadata={"help": "seed of the first episode"})
+    plot: str = field(default="", metadata={"help": "write the error curves of every episode to this PNG"})
+    video: str = field(default="", metadata={"help": "record all episodes to this GIF"})
+    render: str = field(default="none", metadata={"help": "human: show a window (needs a display)", "choices": ("none", "human")})
+    json: str = field(default="", metadata={"help": "write the results to this JSON file"})
+    device: str = field(default="auto", metadata={"help": "torch device: auto, cpu, cuda"})
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
+        if self.seed < 0:
+            raise ValueError(f"--seed must be >= 0, got {self.seed}")
+        if self.video and not self.video.lower().endswith(".gif"):
+            raise ValueError(f"--video must name a .gif file, got {self.video!r}")
+        if self.plot and not self.plot.lower().endswith(".png"):
+            raise ValueError(f"--plot must name a .png file, got {self.plot!r}")
+
+
+def play(
+    task: Task,
+    env_kwargs: dict[str, Any],
+    make_actor: Callable[[gym.Env], Actor],
+    cfg: EpisodesConfig,
+    label: str,
+    threshold: float | None = None,
+) -> dict[str, Any]:
+    """Run cfg.episodes seeded episodes, print them, and write the requested plot, video and JSON.
+
+    Args:
+        task: the task.
+        env_kwargs: how to build the env (a checkpoint's, for a policy).
+        make_actor: builds the actor for the env.
+        cfg: episodes and outputs.
+        label: what acts, for messages and the JSON's "model".
+        threshold: success distance drawn on the plot.
+
+    Returns:
+        The results dict that --json writes.
+    """
+    render_mode = "human" if cfg.render == "human" else "rgb_array" if cfg.video else None
+    env = task.make_env(**env_kwargs, render_mode=render_mode)
+    act = make_actor(env)
+    seeds = range(cfg.seed, cfg.seed + cfg.episodes)
+    episodes = evaluate(env, task, act, seeds, record=bool(cfg.plot or cfg.video))
+    env.close()
+    for ep in episodes:
+        print(f"episode seed {ep.seed}: {'success' if ep.success else 'failure'}, "
+              f"{ep.length} steps, final error {ep.final_error:.3f}")
+    stats = summarize(episodes)
+    successes = sum(ep.success for ep in episodes)
+    print(f"{label}: {successes}/{len(episodes)} successes, mean final error {stats['mean_final_error']:.3f}")
+    result = {
+        "episodes": len(episodes),
+        "successes": successes,
+        "success_rate": stats["success_rate"],
+        "final_errors": [ep.final_error for ep in episodes],
+        "episode_lengths": [ep.length for ep in episodes],
+        "seed": cfg.seed,
+        "model": label,
+    }
+    if cfg.json:
+        atomic_write_bytes(cfg.json, (json.dumps(result, indent=2) + "\n").encode())
+    if cfg.plot:
+        plot_error_curves(episodes, cfg.plot, title=f"{task.name}: {label}", threshold=threshold)
+    if cfg.video:
+        import imageio.v3 as iio
+
+        frames = np.stack([f for ep in episodes for f in ep.frames])
+        atomic_write_bytes(cfg.video, iio.imwrite("<bytes>", frames, extension=".gif", duration=40, loop=0))
+    return result

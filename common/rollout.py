@@ -1,0 +1,80 @@
+"""Running episodes with any actor, and measuring them."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from common.task import Task
+
+Actor = Callable[[np.ndarray, dict[str, Any]], np.ndarray]
+"""Chooses an action from the observation and the info (a policy must read only the observation)."""
+
+
+@dataclass
+class Episode:
+    """What one episode did."""
+
+    seed: int
+    success: bool
+    final_error: float
+    length: int
+    series: list[dict[str, float]] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+
+
+def policy_actor(policy: nn.Module, device: torch.device) -> Actor:
+    """Wrap a policy so it acts from the image alone."""
+
+    def act(obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        with torch.no_grad():
+            x = torch.from_numpy(np.ascontiguousarray(obs)).unsqueeze(0).to(device)
+            return policy(x)[0].cpu().numpy()
+
+    policy.eval()
+    return act
+
+
+def run_episode(env: gym.Env, task: Task, act: Actor, seed: int, record: bool = False) -> Episode:
+    """Run one episode from `env.reset(seed=seed)` until it terminates or is truncated.
+
+    Args:
+        env: the task's env.
+        task: gives the error measures.
+        act: the actor.
+        seed: reset seed.
+        record: keep the error series and, for an env with render_mode="rgb_array", the frames.
+    """
+    obs, info = env.reset(seed=seed)
+    series = [task.error_series(info)] if record else []
+    frames = [env.render()] if record and env.render_mode == "rgb_array" else []
+    length = 0
+    while True:
+        obs, _, terminated, truncated, info = env.step(act(obs, info))
+        length += 1
+        if record:
+            series.append(task.error_series(info))
+            if env.render_mode == "rgb_array":
+                frames.append(env.render())
+        if terminated or truncated:
+            return Episode(seed, bool(info["success"]), float(task.final_error(info)), length, series, frames)
+
+
+def evaluate(env: gym.Env, task: Task, act: Actor, seeds: Sequence[int], record: bool = False) -> list[Episode]:
+    """Run one episode per seed."""
+    return [run_episode(env, task, act, int(s), record) for s in seeds]
+
+
+def summarize(episodes: Sequence[Episode]) -> dict[str, float]:
+    """Success rate, mean final error and mean length of a set of episodes."""
+    return {
+        "success_rate": float(np.mean([e.success for e in episodes])),
+        "mean_final_error": float(np.mean([e.final_error for e in episodes])),
+        "mean_length": float(np.mean([e.length for e in episodes])),
+    }

@@ -1,0 +1,52 @@
+"""Train a CNN to drive the 2D robot from pixels with DAgger, taught by the potential-field expert.
+
+    python -m path2d.dagger_path2d                # the report's settings: b = 0.9, T = 100, lr = 1e-4
+    python -m path2d.dagger_path2d --help         # every flag and its default
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from common.checkpoint import CheckpointError
+from common.cli import guarded, parse_config
+from common.dagger import DaggerConfig, run_dagger
+from common.dataset import DatasetError
+from path2d.expert import FORMULAS
+from path2d.task import TASK
+
+
+@dataclass
+class Config(DaggerConfig):
+    """DAgger on path2d."""
+
+    beta_base: float = field(default=0.9, metadata={"help": "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)"})
+    models_dir: str = field(default="models/path2d", metadata={"help": "where model_N.pth, best.pth, metrics and the learning curve go"})
+    data_dir: str = field(default="data/path2d", metadata={"help": "where the aggregated dataset's shards go"})
+    formula: str = field(default="robust", metadata={"help": "expert field: robust, or the report's formula as written", "choices": FORMULAS})
+    kp1: float = field(default=1.0, metadata={"help": "expert goal gain"})
+    kp2: float = field(default=2.0, metadata={"help": "expert obstacle gain"})
+    obstacle_clip: float = field(default=150.0, metadata={"help": "expert clip of the summed obstacle term"})
+    d: float = field(default=20.0, metadata={"help": "expert obstacle influence distance, world pixels"})
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.image_size < 16:
+            raise ValueError(f"--image-size must be >= 16 for the CNN, got {self.image_size}")
+        if self.d <= 0 or self.obstacle_clip <= 0:
+            raise ValueError("--d and --obstacle-clip must be positive")
+
+
+def main() -> None:
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog="python -m path2d.dagger_path2d")
+    env_kwargs = {"image_size": cfg.image_size}
+    expert_kwargs = {"formula": cfg.formula, "kp1": cfg.kp1, "kp2": cfg.kp2, "obstacle_clip": cfg.obstacle_clip, "d": cfg.d}
+    policy_kwargs = {"image_size": cfg.image_size}
+    rows = run_dagger(TASK, cfg, env_kwargs, expert_kwargs, policy_kwargs)
+    best = max(rows, key=lambda r: (r["val_success_rate"], -r["val_mean_final_error"]))
+    print(f"done: {len(rows)} iterations; best is iteration {best['iteration']} "
+          f"(validation success {best['val_success_rate']:.2f}), saved as {cfg.models_dir}/best.pth")
+
+
+if __name__ == "__main__":
+    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError))

@@ -1,0 +1,36 @@
+"""Let the potential-field expert drive path2d, with the same outputs as replay.
+
+    python -m path2d.demo_expert --episodes 200 --seed 0 --json expert.json
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from common.cli import guarded, parse_config
+from common.replay import EpisodesConfig, play
+from path2d.expert import FORMULAS
+from path2d.task import TASK
+
+
+@dataclass
+class Config(EpisodesConfig):
+    """Expert demonstrations."""
+
+    formula: str = field(default="robust", metadata={"help": "expert field: robust, or the report's formula as written", "choices": FORMULAS})
+    image_size: int = field(default=64, metadata={"help": "side of the observation image, pixels"})
+
+
+def main() -> None:
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog="python -m path2d.demo_expert")
+    expert_kwargs = {"formula": cfg.formula}
+
+    def make_actor(env):
+        expert = TASK.make_expert(env, **expert_kwargs)
+        return lambda obs, info: expert(info)
+
+    play(TASK, {"image_size": cfg.image_size}, make_actor, cfg, label=f"APF expert ({cfg.formula})", threshold=10.0)
+
+
+if __name__ == "__main__":
+    guarded(main, (ValueError, OSError))

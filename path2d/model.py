@@ -1,0 +1,15 @@
+"""The path2d policy: a 64x64 grayscale image in, a 2D velocity out."""
+
+from __future__ import annotations
+
+from common.model import ImagePolicy
+
+
+def build_policy(image_size: int = 64, max_speed: float = 4.0) -> ImagePolicy:
+    """CNN for path2d.
+
+    Args:
+        image_size: side of the observation image.
+        max_speed: the env's speed limit, used to scale the outputs to O(1).
+    """
+    return ImagePolicy(in_channels=1, image_size=image_size, action_dim=2, action_scale=max_speed)
