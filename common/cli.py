@@ -63,3 +63,8 @@ def guarded(main: Callable[[], None], errors: tuple[type[BaseException], ...]) -
         fail(str(e))
     except KeyboardInterrupt:
         fail("interrupted")
+
+
+def arg(default: Any, help: str, **metadata: Any) -> Any:
+    """A Config field that becomes a command-line flag; metadata may set choices or positional=True."""
+    return dataclasses.field(default=default, metadata={"help": help, **metadata})

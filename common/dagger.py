@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from common.beta import SCHEDULES, beta_schedule
 from common.checkpoint import save_checkpoint
+from common.cli import arg
 from common.dataset import SHARD_GLOB, AggregatedDataset
 from common.fileio import atomic_write_bytes
 from common.plots import plot_learning_curve
@@ -41,29 +42,33 @@ MANIFEST_FILE = "run.json"
 class DaggerConfig:
     """Settings of a DAgger run that every task shares; each task's script extends it."""
 
-    iterations: int = field(default=18, metadata={"help": "DAgger iterations N"})
-    steps_per_iter: int = field(default=100, metadata={"help": "environment steps T collected per iteration"})
-    beta_schedule: str = field(default="exponential", metadata={"help": "beta_i schedule", "choices": SCHEDULES})
-    beta_base: float = field(default=0.9, metadata={"help": "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)"})
-    mixing: str = field(default="blend", metadata={"help": "blend: a = beta a* + (1-beta) a_hat; switch: expert acts with probability beta", "choices": MIXING_MODES})
-    lr: float = field(default=1e-4, metadata={"help": "Adam learning rate"})
-    train_steps: int = field(default=600, metadata={"help": "gradient steps per iteration, warm-starting from the previous policy"})
-    retrain_epochs: int = field(default=0, metadata={"help": "if > 0: retrain from scratch each iteration for this many epochs over D (the report's way)"})
-    batch_size: int = field(default=64, metadata={"help": "minibatch size"})
-    val_episodes: int = field(default=20, metadata={"help": "validation episodes scored after every iteration"})
-    image_size: int = field(default=64, metadata={"help": "side of the square observation image, pixels"})
-    seed: int = field(default=0, metadata={"help": "seed of collection, initialisation and minibatches"})
-    models_dir: str = field(default="models/task", metadata={"help": "where model_N.pth, best.pth, metrics and the learning curve go"})
-    data_dir: str = field(default="data/task", metadata={"help": "where the aggregated dataset's shards go"})
-    device: str = field(default="auto", metadata={"help": "torch device: auto (cuda when present), cpu, cuda"})
-    overwrite: bool = field(default=False, metadata={"help": "delete an existing run in models-dir and data-dir first"})
-    progress: bool = field(default=True, metadata={"help": "show progress bars"})
+    iterations: int = arg(18, "DAgger iterations N")
+    steps_per_iter: int = arg(100, "environment steps T collected per iteration")
+    beta_schedule: str = arg("exponential", "beta_i schedule", choices=SCHEDULES)
+    beta_base: float = arg(0.9, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
+    mixing: str = arg(
+        "blend", "blend: a = beta a* + (1-beta) a_hat; switch: the expert acts with probability beta",
+        choices=MIXING_MODES,
+    )
+    lr: float = arg(1e-4, "Adam learning rate")
+    train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
+    retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
+    explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")
+    batch_size: int = arg(64, "minibatch size")
+    val_episodes: int = arg(50, "validation episodes scored after every iteration")
+    image_size: int = arg(64, "side of the square observation image, pixels")
+    seed: int = arg(0, "seed of collection, initialisation and minibatches")
+    models_dir: str = arg("models/task", "where model_N.pth, best.pth, metrics and the learning curve go")
+    data_dir: str = arg("data/task", "where the aggregated dataset's shards go")
+    device: str = arg("auto", "torch device: auto (cuda when present), cpu, cuda")
+    overwrite: bool = arg(False, "delete an existing run in models-dir and data-dir first")
+    progress: bool = arg(True, "show progress bars")
 
     def __post_init__(self) -> None:
         for name in ("iterations", "steps_per_iter", "batch_size", "val_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        for name in ("train_steps", "retrain_epochs"):
+        for name in ("train_steps", "retrain_epochs", "explore_noise"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         if self.retrain_epochs == 0 and self.train_steps == 0:
@@ -86,10 +91,15 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def collect(env, expert: Expert, act, beta: float, mixing: str, steps: int, rng: np.random.Generator):
+def collect(
+    env, expert: Expert, act, beta: float, mixing: str, steps: int, rng: np.random.Generator, noise: float = 0.0
+):
     """Sample `steps` steps with pi_i = beta pi* + (1 - beta) pi_hat, restarting episodes as they end.
 
     Whoever acts, each stored label is the expert's action on the stored image's state.
+    `noise` > 0 perturbs the executed action (never the label) with Gaussian noise of that
+    standard deviation, relative to the action bound, so that D also holds the states off the
+    expert's path from which it recovers (as in DART, Laskey et al. 2017).
 
     Returns:
         (images, expert actions, expert share): the share is the fraction of steps the expert
@@ -109,6 +119,8 @@ def collect(env, expert: Expert, act, beta: float, mixing: str, steps: int, rng:
         else:
             action, w = beta * a_star + (1.0 - beta) * act(obs, info), beta
         share += w
+        if noise > 0:
+            action = action + rng.normal(0.0, noise, size=action.shape) * env.action_space.high
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             obs, info = env.reset(seed=int(rng.integers(COLLECTION_SEED, 2**31 - 1)))
@@ -152,6 +164,7 @@ def run_dagger(
     device = resolve_device(cfg.device)
     models_dir, data_dir = _prepare_dirs(cfg)
     torch.manual_seed(cfg.seed)
+    torch.set_flush_denormal(True)  # denormal activations early in training slow CPU kernels several-fold
     schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
     env = task.make_env(**env_kwargs)
     expert = task.make_expert(env, **expert_kwargs)
@@ -168,7 +181,7 @@ def run_dagger(
         beta = schedule(i)
         t0 = time.perf_counter()
         images, labels, share = collect(
-            env, expert, policy_actor(policy, device), beta, cfg.mixing, cfg.steps_per_iter, rng
+            env, expert, policy_actor(policy, device), beta, cfg.mixing, cfg.steps_per_iter, rng, cfg.explore_noise
         )
         dataset.aggregate(i, images, labels)
         t1 = time.perf_counter()

@@ -54,7 +54,7 @@ def plot_error_curves(episodes, path: str | Path, title: str, threshold: float |
     plt = _pyplot()
     names = list(episodes[0].series[0]) if episodes and episodes[0].series else []
     fig, axes = plt.subplots(1, max(1, len(names)), figsize=(6 * max(1, len(names)), 4), squeeze=False)
-    for ax, name in zip(axes[0], names):
+    for ax, name in zip(axes[0], names, strict=False):
         for ep in episodes:
             ax.plot([s[name] for s in ep.series], color="tab:blue" if ep.success else "tab:red", alpha=0.8, lw=1.2)
         if threshold is not None:

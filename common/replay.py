@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from common.cli import arg
 from common.fileio import atomic_write_bytes
 from common.plots import plot_error_curves
 from common.rollout import Actor, evaluate, summarize
@@ -20,13 +21,13 @@ from common.task import Task
 class EpisodesConfig:
     """Which episodes to run and what to record."""
 
-    episodes: int = field(default=15, metadata={"help": "number of episodes; episode k uses seed SEED + k"})
-    seed: int = field(default=0, metadata={"help": "seed of the first episode"})
-    plot: str = field(default="", metadata={"help": "write the error curves of every episode to this PNG"})
-    video: str = field(default="", metadata={"help": "record all episodes to this GIF"})
-    render: str = field(default="none", metadata={"help": "human: show a window (needs a display)", "choices": ("none", "human")})
-    json: str = field(default="", metadata={"help": "write the results to this JSON file"})
-    device: str = field(default="auto", metadata={"help": "torch device: auto, cpu, cuda"})
+    episodes: int = arg(15, "number of episodes; episode k uses seed SEED + k")
+    seed: int = arg(0, "seed of the first episode")
+    plot: str = arg("", "write the error curves of every episode to this PNG")
+    video: str = arg("", "record all episodes to this GIF")
+    render: str = arg("none", "human: show a window (needs a display)", choices=("none", "human"))
+    json: str = arg("", "write the results to this JSON file")
+    device: str = arg("auto", "torch device: auto, cpu, cuda")
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -67,17 +68,20 @@ def play(
     episodes = evaluate(env, task, act, seeds, record=bool(cfg.plot or cfg.video))
     env.close()
     for ep in episodes:
-        print(f"episode seed {ep.seed}: {'success' if ep.success else 'failure'}, "
+        print(f"episode seed {ep.seed}: {ep.outcome}, "
               f"{ep.length} steps, final error {ep.final_error:.3f}")
     stats = summarize(episodes)
     successes = sum(ep.success for ep in episodes)
-    print(f"{label}: {successes}/{len(episodes)} successes, mean final error {stats['mean_final_error']:.3f}")
+    outcomes = {k: sum(ep.outcome == k for ep in episodes) for k in sorted({ep.outcome for ep in episodes})}
+    print(f"{label}: {successes}/{len(episodes)} successes, mean final error {stats['mean_final_error']:.3f}, "
+          f"outcomes {outcomes}")
     result = {
         "episodes": len(episodes),
         "successes": successes,
         "success_rate": stats["success_rate"],
         "final_errors": [ep.final_error for ep in episodes],
         "episode_lengths": [ep.length for ep in episodes],
+        "outcomes": outcomes,
         "seed": cfg.seed,
         "model": label,
     }

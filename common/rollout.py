@@ -25,6 +25,7 @@ class Episode:
     success: bool
     final_error: float
     length: int
+    outcome: str
     series: list[dict[str, float]] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
 
@@ -63,7 +64,8 @@ def run_episode(env: gym.Env, task: Task, act: Actor, seed: int, record: bool = 
             if env.render_mode == "rgb_array":
                 frames.append(env.render())
         if terminated or truncated:
-            return Episode(seed, bool(info["success"]), float(task.final_error(info)), length, series, frames)
+            outcome = "success" if info["success"] else "collision" if info.get("collision") else "timeout"
+            return Episode(seed, bool(info["success"]), float(task.final_error(info)), length, outcome, series, frames)
 
 
 def evaluate(env: gym.Env, task: Task, act: Actor, seeds: Sequence[int], record: bool = False) -> list[Episode]:

@@ -6,10 +6,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from common.checkpoint import CheckpointError
-from common.cli import guarded, parse_config
+from common.cli import arg, guarded, parse_config
 from common.dagger import DaggerConfig, run_dagger
 from common.dataset import DatasetError
 from path2d.expert import FORMULAS
@@ -20,14 +20,15 @@ from path2d.task import TASK
 class Config(DaggerConfig):
     """DAgger on path2d."""
 
-    beta_base: float = field(default=0.9, metadata={"help": "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)"})
-    models_dir: str = field(default="models/path2d", metadata={"help": "where model_N.pth, best.pth, metrics and the learning curve go"})
-    data_dir: str = field(default="data/path2d", metadata={"help": "where the aggregated dataset's shards go"})
-    formula: str = field(default="robust", metadata={"help": "expert field: robust, or the report's formula as written", "choices": FORMULAS})
-    kp1: float = field(default=1.0, metadata={"help": "expert goal gain"})
-    kp2: float = field(default=2.0, metadata={"help": "expert obstacle gain"})
-    obstacle_clip: float = field(default=150.0, metadata={"help": "expert clip of the summed obstacle term"})
-    d: float = field(default=20.0, metadata={"help": "expert obstacle influence distance, world pixels"})
+    beta_base: float = arg(0.9, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
+    explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of max speed")
+    models_dir: str = arg("models/path2d", "where model_N.pth, best.pth, metrics and the learning curve go")
+    data_dir: str = arg("data/path2d", "where the aggregated dataset's shards go")
+    formula: str = arg("robust", "expert field: robust, or the report's formula as written", choices=FORMULAS)
+    kp1: float = arg(1.0, "expert goal gain")
+    kp2: float = arg(2.0, "expert obstacle gain")
+    obstacle_clip: float = arg(150.0, "expert clip of the summed obstacle term")
+    d: float = arg(20.0, "expert obstacle influence distance, world pixels")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -40,7 +41,9 @@ class Config(DaggerConfig):
 def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog="python -m path2d.dagger_path2d")
     env_kwargs = {"image_size": cfg.image_size}
-    expert_kwargs = {"formula": cfg.formula, "kp1": cfg.kp1, "kp2": cfg.kp2, "obstacle_clip": cfg.obstacle_clip, "d": cfg.d}
+    expert_kwargs = {
+        "formula": cfg.formula, "kp1": cfg.kp1, "kp2": cfg.kp2, "obstacle_clip": cfg.obstacle_clip, "d": cfg.d
+    }
     policy_kwargs = {"image_size": cfg.image_size}
     rows = run_dagger(TASK, cfg, env_kwargs, expert_kwargs, policy_kwargs)
     best = max(rows, key=lambda r: (r["val_success_rate"], -r["val_mean_final_error"]))

@@ -5,9 +5,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-from common.cli import guarded, parse_config
+from common.cli import arg, guarded, parse_config
 from common.replay import EpisodesConfig, play
 from path2d.expert import FORMULAS
 from path2d.task import TASK
@@ -17,8 +17,8 @@ from path2d.task import TASK
 class Config(EpisodesConfig):
     """Expert demonstrations."""
 
-    formula: str = field(default="robust", metadata={"help": "expert field: robust, or the report's formula as written", "choices": FORMULAS})
-    image_size: int = field(default=64, metadata={"help": "side of the observation image, pixels"})
+    formula: str = arg("robust", "expert field: robust, or the report's formula as written", choices=FORMULAS)
+    image_size: int = arg(64, "side of the observation image, pixels")
 
 
 def main() -> None:

@@ -5,10 +5,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from common.checkpoint import CheckpointError, load_checkpoint
-from common.cli import guarded, parse_config
+from common.cli import arg, guarded, parse_config
 from common.dagger import resolve_device
 from common.replay import EpisodesConfig, play
 from common.rollout import policy_actor
@@ -19,7 +19,7 @@ from path2d.task import TASK
 class Config(EpisodesConfig):
     """Replay a checkpoint."""
 
-    model: str = field(default="", metadata={"positional": True, "help": "checkpoint file (model_N.pth, best.pth, pretrained.pth)"})
+    model: str = arg("", "checkpoint file (model_N.pth, best.pth, pretrained.pth)", positional=True)
 
 
 def main() -> None:
@@ -30,7 +30,8 @@ def main() -> None:
         policy = TASK.make_policy(**ckpt["policy"])
         policy.load_state_dict(ckpt["state_dict"])
     except (KeyError, TypeError, RuntimeError) as e:
-        raise CheckpointError(f"{cfg.model}: weights do not fit the policy it describes ({str(e).splitlines()[0][:120]})") from None
+        reason = str(e).splitlines()[0][:120]
+        raise CheckpointError(f"{cfg.model}: weights do not fit the policy it describes ({reason})") from None
     policy.to(device)
     play(TASK, ckpt["env"], lambda env: policy_actor(policy, device), cfg, label=cfg.model, threshold=10.0)
 

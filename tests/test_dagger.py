@@ -1,0 +1,103 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from common.checkpoint import load_checkpoint
+from common.dagger import collect, run_dagger
+from common.dataset import AggregatedDataset
+from path2d.dagger_path2d import Config
+from path2d.env import Path2DEnv
+from path2d.task import TASK
+
+
+class _RecordingEnv(Path2DEnv):
+    """Keeps every (observation, info) pair it hands out."""
+
+    def reset(self, **kw):
+        out = super().reset(**kw)
+        self.seen.append(out)
+        return out
+
+    def step(self, action):
+        obs, r, te, tr, info = super().step(action)
+        self.seen.append((obs, info))
+        return obs, r, te, tr, info
+
+
+@pytest.mark.parametrize("mixing", ["blend", "switch"])
+def test_stored_image_and_label_come_from_the_same_state(mixing):
+    env = _RecordingEnv()
+    env.seen = []
+    expert = TASK.make_expert(env)
+    learner_actions = []
+
+    def learner(obs, info):  # a learner that disagrees with the expert
+        a = np.array([0.0, -4.0], np.float32)
+        learner_actions.append(a)
+        return a
+
+    images, labels, share = collect(env, expert, learner, 0.5, mixing, 60, np.random.default_rng(0))
+    # The states shown to the expert, in order: every state but the last one of an ended episode.
+    queried = [(obs, info) for obs, info in env.seen if not (info["collision"] or info["success"])]
+    assert len(images) == 60 and len(labels) == 60
+    for i in range(60):
+        obs, info = queried[i]
+        np.testing.assert_array_equal(images[i], obs)
+        np.testing.assert_allclose(labels[i], expert(info), rtol=1e-6)
+    assert learner_actions, "the learner must have acted at beta = 0.5"
+    assert 0.2 < share < 0.8
+
+
+def _tiny_config(tmp_path, **overrides):
+    kw = dict(iterations=2, steps_per_iter=40, train_steps=15, batch_size=16, val_episodes=2,
+              image_size=32, models_dir=str(tmp_path / "models"), data_dir=str(tmp_path / "data"),
+              progress=False, device="cpu")
+    kw.update(overrides)
+    return Config(**kw)
+
+
+def _run(cfg):
+    return run_dagger(TASK, cfg, {"image_size": cfg.image_size}, {"formula": "robust"}, {"image_size": cfg.image_size})
+
+
+def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
+    cfg = _tiny_config(tmp_path)
+    rows = _run(cfg)
+    models, data = tmp_path / "models", tmp_path / "data"
+    for name in ("model_1.pth", "model_2.pth", "best.pth", "metrics.jsonl", "run.json", "learning_curve.png"):
+        assert (models / name).is_file(), name
+    assert sorted(p.name for p in data.iterdir()) == ["iter_001.pkl", "iter_002.pkl"]
+    lines = [json.loads(line) for line in (models / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in lines] == [1, 2] and lines == rows
+    assert lines[0]["beta"] == 1.0 and lines[1]["beta"] == pytest.approx(0.9)
+    assert lines[1]["dataset_samples"] == 80
+    ckpt = load_checkpoint(models / "model_2.pth", "path2d")
+    assert ckpt["iteration"] == 2 and ckpt["config"]["iterations"] == 2 and ckpt["env"] == {"image_size": 32}
+    policy = TASK.make_policy(**ckpt["policy"])
+    policy.load_state_dict(ckpt["state_dict"])
+    assert policy(torch.zeros(1, 1, 32, 32, dtype=torch.uint8)).shape == (1, 2)
+    d = AggregatedDataset(data, "path2d", (1, 32, 32), 2)
+    d.load()
+    assert len(d) == 80
+
+
+def test_existing_run_is_not_overwritten_silently(tmp_path):
+    _run(_tiny_config(tmp_path, iterations=1))
+    before = (tmp_path / "data" / "iter_001.pkl").read_bytes()
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        _run(_tiny_config(tmp_path, iterations=1))
+    assert (tmp_path / "data" / "iter_001.pkl").read_bytes() == before
+
+
+def test_same_seed_gives_the_same_dataset_and_weights(tmp_path):
+    a = _run(_tiny_config(tmp_path / "a"))
+    b = _run(_tiny_config(tmp_path / "b"))
+    assert [r["train_loss"] for r in a] == [r["train_loss"] for r in b]
+    for i in (1, 2):
+        name = f"iter_00{i}.pkl"
+        assert (tmp_path / "a" / "data" / name).read_bytes() == (tmp_path / "b" / "data" / name).read_bytes()
+    wa = load_checkpoint(tmp_path / "a" / "models" / "model_2.pth", "path2d")["state_dict"]
+    wb = load_checkpoint(tmp_path / "b" / "models" / "model_2.pth", "path2d")["state_dict"]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
