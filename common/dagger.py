@@ -29,7 +29,7 @@ from common.fileio import atomic_write_bytes
 from common.plots import plot_learning_curve
 from common.rollout import evaluate, policy_actor, summarize
 from common.task import Expert, Task
-from common.train import train_policy
+from common.train import train_policy, validation_mask
 
 VALIDATION_SEED = 1_000_000
 COLLECTION_SEED = 10_000_000
@@ -191,8 +191,8 @@ def run_dagger(
         if cfg.retrain_epochs > 0:
             policy = task.make_policy(**policy_kwargs).to(device)
             optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
-            n_train = len(all_images) - int(np.ceil(len(all_images) / 10))
-            steps = cfg.retrain_epochs * int(np.ceil(max(n_train, 1) / cfg.batch_size))
+            n_train = int((~validation_mask(len(all_images))).sum())
+            steps = cfg.retrain_epochs * -(-n_train // cfg.batch_size)
         else:
             steps = cfg.train_steps
         fit = train_policy(

@@ -21,7 +21,6 @@ class Config(DaggerConfig):
     """DAgger on path2d."""
 
     beta_base: float = arg(0.9, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
-    explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of max speed")
     models_dir: str = arg("models/path2d", "where model_N.pth, best.pth, metrics and the learning curve go")
     data_dir: str = arg("data/path2d", "where the aggregated dataset's shards go")
     formula: str = arg("robust", "expert field: robust, or the report's formula as written", choices=FORMULAS)

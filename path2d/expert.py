@@ -7,18 +7,27 @@ step. The report's field is
     v_obst = clip( sum_{i in S} kp2 (robot - obstacle_i), obstacle_clip ),  S = {i : |robot - obstacle_i| < d}
 
 with obstacle_i the obstacle's (or wall's) point closest to the robot and v = v_goal + v_obst.
-`formula="report"` computes exactly that. Measured on the fixed layout it is not reliable:
-the repulsion vanishes as the robot nears the surface (|robot - obstacle_i| -> 0), so the goal
-pull drives it into faces. The default `formula="robust"` keeps the same terms with four changes:
-distances are measured from the robot's edge, the repulsion grows as the gap closes
-(kp2 (d - gap) along the surface normal), the goal pull is capped at the robot's top speed, and
-a tangential term slides the robot along a face towards the side of the goal, which removes the
-local minima in front of obstacles.
+`formula="report"` computes exactly that. Measured on the fixed layout it is not reliable
+(README): the repulsion fades as the robot nears a surface (|robot - obstacle_i| -> 0), so the
+goal pull drives it into faces, and where an obstacle stands between robot and goal the two
+terms cancel (a local minimum). The default `formula="robust"` keeps the two terms and gains
+with three changes:
+
+- the goal term uses the geodesic distance D to the goal (shortest collision-free path length,
+  from a grid search run once per layout) instead of the straight line:
+  v_goal = kp1 D (-grad D), capped at top speed. Where the goal is in sight, D = |goal - robot|
+  and -D grad D = goal - robot, the report's term; behind an obstacle it points round it, so the
+  field has no local minimum;
+- the obstacle term, for each surface closer than d (gap measured from the robot's edge),
+  cancels the fraction ((d - gap) / d)^2 of the command's speed towards it: all of it at
+  contact, little at the edge of its range. Unlike the report's push, which has to balance the
+  goal pull, it only slows the robot near a face and never stalls it in a passage. kp2 and
+  obstacle_clip belong to the report's push and are not used here.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import heapq
 
 import numpy as np
 
@@ -27,48 +36,46 @@ from path2d.env import Layout, closest_point
 FORMULAS = ("robust", "report")
 
 
-@dataclass(frozen=True)
 class APFExpert:
     """Potential-field controller reading the true robot, goal and obstacle positions.
 
     Args:
         layout: the world's walls, obstacles and goal.
         kp1: goal gain (1/step).
-        kp2: obstacle gain (1/step).
-        obstacle_clip: largest norm of the summed obstacle term (world pixels per step).
+        kp2: obstacle gain (1/step; report formula only).
+        obstacle_clip: largest norm of the summed obstacle term (world pixels per step; report only).
         d: influence distance of an obstacle (world pixels).
-        max_speed: speed cap of the env; the robust goal pull is capped to it.
-        robot_radius: used by the robust field to measure gaps from the robot's edge.
-        tangential_gain: weight of the sliding term, relative to max_speed (robust only).
+        max_speed: speed cap of the env; commands are clipped to it.
+        robot_radius: the robot's radius, for gaps measured from its edge (robust only).
         formula: "robust" (default) or "report" (exactly the report's field).
+        grid: cell size of the geodesic distance grid, world pixels (robust only).
     """
 
-    layout: Layout
-    kp1: float = 1.0
-    kp2: float = 2.0
-    obstacle_clip: float = 150.0
-    d: float = 20.0
-    max_speed: float = 4.0
-    robot_radius: float = 6.0
-    tangential_gain: float = 1.0
-    formula: str = "robust"
-
-    def __post_init__(self) -> None:
-        if self.formula not in FORMULAS:
-            raise ValueError(f"formula must be one of {FORMULAS}, got {self.formula!r}")
+    def __init__(
+        self,
+        layout: Layout,
+        kp1: float = 1.0,
+        kp2: float = 2.0,
+        obstacle_clip: float = 150.0,
+        d: float = 20.0,
+        max_speed: float = 4.0,
+        robot_radius: float = 6.0,
+        formula: str = "robust",
+        grid: float = 2.0,
+    ) -> None:
+        if formula not in FORMULAS:
+            raise ValueError(f"formula must be one of {FORMULAS}, got {formula!r}")
+        self.layout = layout
+        self.kp1, self.kp2, self.obstacle_clip, self.d = kp1, kp2, obstacle_clip, d
+        self.max_speed, self.robot_radius, self.formula, self.grid = max_speed, robot_radius, formula, grid
+        self._distance = geodesic_distance(layout, robot_radius, grid) if formula == "robust" else None
 
     def __call__(self, info: dict) -> np.ndarray:
         """The expert's velocity command at the state described by `info` (float32, shape (2,))."""
         robot = np.asarray(info["robot"], dtype=np.float64)
         goal = np.asarray(info["goal"], dtype=np.float64)
-        if self.formula == "report":
-            v = self._report(robot, goal)
-        else:
-            v = self._robust(robot, goal)
-        speed = np.linalg.norm(v)
-        if speed > self.max_speed:
-            v = v * (self.max_speed / speed)
-        return v.astype(np.float32)
+        v = self._report(robot, goal) if self.formula == "report" else self._robust(robot)
+        return _clip_norm(v, self.max_speed).astype(np.float32)
 
     def _report(self, robot: np.ndarray, goal: np.ndarray) -> np.ndarray:
         v_goal = self.kp1 * (goal - robot)
@@ -79,44 +86,89 @@ class APFExpert:
                 v_obst += self.kp2 * offset
         return v_goal + _clip_norm(v_obst, self.obstacle_clip)
 
-    def _robust(self, robot: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        v_goal = _clip_norm(self.kp1 * (goal - robot), self.max_speed)
-        v_obst = np.zeros(2)
-        v_slide = np.zeros(2)
+    def _robust(self, robot: np.ndarray) -> np.ndarray:
+        dist, grad = self._geodesic(robot)
+        norm = np.linalg.norm(grad)
+        v = -grad / norm * min(self.kp1 * dist, self.max_speed) if norm > 1e-9 else np.zeros(2)
         for rect in self.layout.solids():
             offset = robot - closest_point(rect, robot)
-            dist = float(np.linalg.norm(offset))
-            gap = dist - self.robot_radius
-            if gap >= self.d or dist < 1e-9:
-                continue
-            normal = offset / dist
-            closeness = (self.d - gap) / self.d
-            v_obst += self.kp2 * (self.d - gap) * normal
-            tangent = _slide_direction(rect, robot, normal, goal)
-            v_slide += self.tangential_gain * self.max_speed * closeness * tangent
-        return v_goal + _clip_norm(v_obst, self.obstacle_clip) + v_slide
+            length = float(np.linalg.norm(offset))
+            gap = length - self.robot_radius
+            if gap < self.d and length > 1e-9:
+                normal = offset / length
+                approach = -(v @ normal)
+                if approach > 0:
+                    v = v + min(1.0, ((self.d - gap) / self.d) ** 2) * approach * normal
+        return v
+
+    def _geodesic(self, p: np.ndarray) -> tuple[float, np.ndarray]:
+        """Bilinearly interpolated geodesic distance at p and its central-difference gradient."""
+        h = self.grid
+        values = [self._interpolate(p + offset) for offset in ((h, 0), (-h, 0), (0, h), (0, -h))]
+        grad = np.array([values[0] - values[1], values[2] - values[3]]) / (2 * h)
+        return self._interpolate(p), grad
+
+    def _interpolate(self, p: np.ndarray) -> float:
+        field = self._distance
+        u = np.clip(p / self.grid - 0.5, 0, np.array(field.shape[::-1]) - 1.001)
+        i, j = int(u[1]), int(u[0])
+        fy, fx = u[1] - i, u[0] - j
+        top = field[i, j] * (1 - fx) + field[i, j + 1] * fx
+        bottom = field[i + 1, j] * (1 - fx) + field[i + 1, j + 1] * fx
+        return float(top * (1 - fy) + bottom * fy)
 
 
-def _slide_direction(rect: tuple[float, float, float, float], robot: np.ndarray, normal: np.ndarray,
-                     goal: np.ndarray) -> np.ndarray:
-    """The tangent along which to slide past `rect`: towards the corner of the shorter detour.
+def geodesic_distance(layout: Layout, robot_radius: float, cell: float, keep_clear: float = 10.0) -> np.ndarray:
+    """Shortest-path length to the goal over a grid of robot-centre positions (rows are y).
 
-    Choosing by the goal's side alone chatters when the goal is straight behind a face (each
-    step flips the side); the detour length instead shrinks as the robot moves its way, so the
-    choice is stable.
+    Moves between the 8 neighbours of a cell cost their length, times up to 5 where the gap to
+    the nearest surface is below `keep_clear`, so paths keep clear of faces where there is room.
+    Cells where the robot would collide hold the largest reachable distance plus 50, so that
+    the gradient near a surface points away from it.
+
+    Args:
+        layout: walls, obstacles and goal.
+        robot_radius: radius of the robot.
+        cell: grid cell size, world pixels.
+        keep_clear: gap below which moves cost more.
+
+    Returns:
+        (rows, cols) array of distances, cell (i, j) centred at ((j + 0.5) cell, (i + 0.5) cell).
     """
-    tangent = np.array([-normal[1], normal[0]])
-    x, y, w, h = rect
-    corners = np.array([[x, y], [x + w, y], [x, y + h], [x + w, y + h]])
-    along = (corners - robot) @ tangent
-    best = {}
-    for sign in (1.0, -1.0):
-        ahead = corners[sign * along > 1e-9]
-        if len(ahead):
-            best[sign] = min(np.linalg.norm(c - robot) + np.linalg.norm(goal - c) for c in ahead)
-    if len(best) == 2 and best[1.0] != best[-1.0]:
-        return tangent if best[1.0] < best[-1.0] else -tangent
-    return tangent if tangent @ (goal - robot) >= 0 else -tangent
+    n = int(np.ceil(layout.world_size / cell))
+    centres = (np.arange(n) + 0.5) * cell
+    xs, ys = np.meshgrid(centres, centres)
+    gap = np.full((n, n), np.inf)
+    for x, y, w, h in layout.solids():
+        dx = np.maximum(np.maximum(x - xs, 0), xs - (x + w))
+        dy = np.maximum(np.maximum(y - ys, 0), ys - (y + h))
+        gap = np.minimum(gap, np.hypot(dx, dy) - robot_radius)
+    free = gap > 0
+    weight = 1.0 + 4.0 * np.clip(1.0 - gap / keep_clear, 0.0, 1.0)
+    dist = np.full((n, n), np.inf)
+    goal = np.asarray(layout.goal)
+    heap: list[tuple[float, int, int]] = []
+    gi, gj = int(goal[1] // cell), int(goal[0] // cell)
+    for i in range(max(gi - 1, 0), min(gi + 2, n)):
+        for j in range(max(gj - 1, 0), min(gj + 2, n)):
+            if free[i, j]:
+                dist[i, j] = float(np.hypot(centres[j] - goal[0], centres[i] - goal[1]))
+                heapq.heappush(heap, (dist[i, j], i, j))
+    steps = [(di, dj, cell * np.hypot(di, dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+    while heap:
+        du, i, j = heapq.heappop(heap)
+        if du > dist[i, j]:
+            continue
+        for di, dj, length in steps:
+            a, b = i + di, j + dj
+            if 0 <= a < n and 0 <= b < n and free[a, b]:
+                nd = du + length * 0.5 * (weight[i, j] + weight[a, b])
+                if nd < dist[a, b]:
+                    dist[a, b] = nd
+                    heapq.heappush(heap, (nd, a, b))
+    reachable = np.isfinite(dist)
+    dist[~reachable] = dist[reachable].max() + 50.0 if reachable.any() else 0.0
+    return dist
 
 
 def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:

@@ -49,3 +49,29 @@ def test_robust_expert_pushes_away_from_a_face_and_respects_max_speed():
 def test_unknown_formula_is_refused():
     with pytest.raises(ValueError, match="formula"):
         APFExpert(Layout(), formula="magic")
+
+
+def test_goal_straight_behind_an_obstacle_report_fails_robust_goes_round():
+    env = Path2DEnv()
+    start = {"start": (50.0, 80.0)}  # the middle square stands between this start and the goal
+    outcomes = {}
+    for formula in ("report", "robust"):
+        expert = APFExpert(env.layout, max_speed=env.max_speed, robot_radius=env.robot_radius, formula=formula)
+        _, info = env.reset(seed=0, options=start)
+        while True:
+            _, _, terminated, truncated, info = env.step(expert(info))
+            if terminated or truncated:
+                break
+        outcomes[formula] = "success" if info["success"] else "collision" if info["collision"] else "timeout"
+    assert outcomes == {"report": "collision", "robust": "success"}
+
+
+def test_geodesic_distance_is_the_straight_line_where_the_goal_is_in_sight():
+    layout = Layout()
+    expert = APFExpert(layout)
+    p = np.array([140.0, 60.0])  # nothing between here and the goal at (162, 80)
+    dist, grad = expert._geodesic(p)
+    straight = np.linalg.norm(p - np.array(layout.goal))
+    assert abs(dist - straight) < 0.05 * straight
+    direction = -grad / np.linalg.norm(grad)
+    assert direction @ ((np.array(layout.goal) - p) / straight) > 0.99
