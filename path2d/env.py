@@ -23,7 +23,7 @@ from common.image import to_grayscale
 WORLD_SIZE = 200.0
 BORDER = 8.0
 # Figure 1 of the report scaled from its 388-pixel image, with the middle square moved so that
-# the gap between the first two is wider than two robot diameters: (x, y, width, height).
+# the gap between the first two is 2.6 robot diameters wide, not 1.3: (x, y, width, height).
 DEFAULT_OBSTACLES = ((18.0, 18.0, 30.0, 30.0), (74.0, 66.0, 30.0, 30.0), (100.0, 140.0, 30.0, 30.0))
 DEFAULT_GOAL = (162.0, 80.0)
 GOAL_RADIUS = 20.0

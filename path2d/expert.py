@@ -121,7 +121,8 @@ class APFExpert:
 def geodesic_distance(layout: Layout, robot_radius: float, cell: float, keep_clear: float = 10.0) -> np.ndarray:
     """Shortest-path length to the goal over a grid of robot-centre positions (rows are y).
 
-    Moves between the 8 neighbours of a cell cost their length, times up to 5 where the gap to
+    Moves to the 16 cells around a cell (8 neighbours and 8 knight's moves, which keeps the
+    directions within a few degrees of the true shortest path) cost their length, times up to 5 where the gap to
     the nearest surface is below `keep_clear`, so paths keep clear of faces where there is room.
     Cells where the robot would collide hold the largest reachable distance plus 50, so that
     the gradient near a surface points away from it.
@@ -154,21 +155,39 @@ def geodesic_distance(layout: Layout, robot_radius: float, cell: float, keep_cle
             if free[i, j]:
                 dist[i, j] = float(np.hypot(centres[j] - goal[0], centres[i] - goal[1]))
                 heapq.heappush(heap, (dist[i, j], i, j))
-    steps = [(di, dj, cell * np.hypot(di, dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
     while heap:
         du, i, j = heapq.heappop(heap)
         if du > dist[i, j]:
             continue
-        for di, dj, length in steps:
+        for di, dj, length, via in _MOVES:
             a, b = i + di, j + dj
-            if 0 <= a < n and 0 <= b < n and free[a, b]:
-                nd = du + length * 0.5 * (weight[i, j] + weight[a, b])
+            if 0 <= a < n and 0 <= b < n and free[a, b] and all(free[i + vi, j + vj] for vi, vj in via):
+                nd = du + cell * length * 0.5 * (weight[i, j] + weight[a, b])
                 if nd < dist[a, b]:
                     dist[a, b] = nd
                     heapq.heappush(heap, (nd, a, b))
     reachable = np.isfinite(dist)
     dist[~reachable] = dist[reachable].max() + 50.0 if reachable.any() else 0.0
     return dist
+
+
+def _moves() -> list[tuple[int, int, float, tuple[tuple[int, int], ...]]]:
+    """Grid moves (di, dj, length in cells, cells a knight's move passes over)."""
+    moves = []
+    for di in range(-2, 3):
+        for dj in range(-2, 3):
+            if (di or dj) and np.gcd(di, dj) == 1:
+                if abs(di) == 2:
+                    via = ((di // 2, 0), (di // 2, dj))
+                elif abs(dj) == 2:
+                    via = ((0, dj // 2), (di, dj // 2))
+                else:
+                    via = ()
+                moves.append((di, dj, float(np.hypot(di, dj)), via))
+    return moves
+
+
+_MOVES = _moves()
 
 
 def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:

@@ -1,0 +1,154 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import franka_pick  # noqa: F401  (registers FrankaPick-v0)
+from franka_pick.env import OBJECT_SIZE, FrankaPickEnv
+from franka_pick.expert import FSMExpert
+
+CORNERS = ((0.0, -0.15), (0.0, 0.15), (0.15, -0.15), (0.15, 0.15))
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = FrankaPickEnv()
+    yield e
+    e.close()
+
+
+def project(env: FrankaPickEnv, point: np.ndarray) -> tuple[float, float]:
+    """(row, column) of a world point in the observation image."""
+    view = np.array(env.camera.view_matrix()).reshape(4, 4).T
+    projection = np.array(env.camera.projection_matrix()).reshape(4, 4).T
+    clip = projection @ view @ np.append(point, 1.0)
+    x, y = clip[:2] / clip[3]
+    return (1.0 - y) / 2 * env.image_size, (x + 1.0) / 2 * env.image_size
+
+
+def run_expert(env: FrankaPickEnv, seed: int, steps: int) -> tuple[np.ndarray, dict]:
+    obs, info = env.reset(seed=seed)
+    expert = FSMExpert()
+    frames = [obs]
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = env.step(expert(info))
+        frames.append(obs)
+        if terminated or truncated:
+            break
+    return np.array(frames), info
+
+
+def test_passes_gymnasium_env_checker():
+    check_env(FrankaPickEnv(), skip_render_check=True)
+    check_env(gym.make("FrankaPick-v0", render_mode="rgb_array").unwrapped)
+
+
+def test_registered_spaces_and_info():
+    env = gym.make("FrankaPick-v0", image_size=48)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (1, 48, 48) and obs.dtype == np.uint8
+    assert env.observation_space.shape == (1, 48, 48)
+    assert env.action_space.shape == (4,) and np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
+    assert {"ee", "fingers", "object", "goal", "distance", "grasp", "success"} <= set(info)
+    np.testing.assert_allclose(info["goal"], (0.2, 0.0, OBJECT_SIZE / 2))
+    env.close()
+
+
+def test_same_seed_same_episode_on_a_fresh_or_a_used_env(env):
+    frames_a, info_a = run_expert(env, seed=11, steps=25)
+    run_expert(env, seed=12, steps=25)
+    frames_b, info_b = run_expert(env, seed=11, steps=25)
+    fresh = FrankaPickEnv()
+    frames_c, info_c = run_expert(fresh, seed=11, steps=25)
+    fresh.close()
+    np.testing.assert_array_equal(frames_a, frames_b)
+    np.testing.assert_array_equal(frames_a, frames_c)
+    np.testing.assert_array_equal(info_a["object"], info_c["object"])
+    _, other = env.reset(seed=12)
+    _, again = env.reset(seed=11)
+    assert not np.allclose(other["object"], again["object"])
+
+
+def test_unseeded_resets_continue_the_seeded_stream():
+    a, b = FrankaPickEnv(), FrankaPickEnv()
+    a.reset(seed=5)
+    b.reset(seed=5)
+    np.testing.assert_array_equal(a.reset()[1]["object"], b.reset()[1]["object"])
+    a.close()
+    b.close()
+
+
+def test_starts_are_uniform_over_the_range_and_at_rest(env):
+    starts = np.array([env.reset(seed=s)[1]["object"] for s in range(100)])
+    assert np.all(starts[:, 0] >= 0.0) and np.all(starts[:, 0] <= 0.15)
+    assert np.all(np.abs(starts[:, 1]) <= 0.15)
+    np.testing.assert_allclose(starts[:, 2], OBJECT_SIZE / 2)
+    assert starts[:, 0].max() - starts[:, 0].min() > 0.1 and starts[:, 1].max() - starts[:, 1].min() > 0.2
+    _, info = env.reset(seed=0)
+    _, _, _, _, after = env.step(np.zeros(4))
+    np.testing.assert_allclose(after["object"], info["object"], atol=1e-3)
+
+
+@pytest.mark.parametrize("corner", CORNERS)
+def test_camera_sees_the_cube_at_each_corner_of_the_start_range(env, corner):
+    opposite = (0.15 - corner[0], -corner[1])
+    obs, info = env.reset(seed=0, options={"object_xy": corner})
+    without, _ = env.reset(seed=0, options={"object_xy": opposite})
+    row, col = project(env, info["object"])
+    assert 2 <= row < env.image_size - 2 and 2 <= col < env.image_size - 2
+    r, c = int(row), int(col)
+    changed = np.abs(obs[0].astype(int) - without[0])[r - 2:r + 3, c - 2:c + 3] > 20
+    assert changed.sum() >= 4, "the cube does not show where it projects"
+
+
+def test_gripper_is_in_view_at_the_start(env):
+    _, info = env.reset(seed=0)
+    row, col = project(env, info["ee"])
+    assert 0 <= row < env.image_size and 0 <= col < env.image_size
+
+
+def test_goal_marker_looks_different_from_the_cube_and_does_not_collide(env):
+    obs, info = env.reset(seed=0, options={"object_xy": (0.1, 0.1)})
+    row, col = (int(v) for v in project(env, info["object"]))
+    cube = obs[0, row - 1:row + 2, col - 1:col + 2].astype(int)
+    row, col = (int(v) for v in project(env, info["goal"] - (0.0, 0.0, OBJECT_SIZE / 2)))
+    goal = obs[0, row - 1:row + 2, col - 1:col + 2].astype(int)
+    assert abs(np.median(cube) - np.median(goal)) > 25
+    marker = env.sim._bodies_idx["goal_marker"]
+    assert env.sim.physics_client.getCollisionShapeData(marker, -1) == ()
+
+
+def test_robot_is_drawn_with_its_low_polygon_collision_meshes(env):
+    shapes = env.sim.physics_client.getVisualShapeData(env.sim._bodies_idx["panda"])
+    meshes = [s[4].decode() for s in shapes if s[4]]
+    assert meshes and all("/collision/" in m for m in meshes)
+
+
+def test_truncated_after_max_steps_and_rejects_bad_input():
+    env = FrankaPickEnv(max_steps=3)
+    env.reset(seed=0)
+    for k in range(3):
+        _, reward, terminated, truncated, info = env.step(np.zeros(4))
+        assert not terminated and truncated == (k == 2) and reward == -1.0
+    with pytest.raises(ValueError):
+        env.step(np.array([np.nan, 0.0, 0.0, 0.0]))
+    env.close()
+    with pytest.raises(ValueError):
+        FrankaPickEnv(render_mode="video")
+
+
+def test_rgb_array_render_is_a_frame_and_none_mode_warns(env):
+    rgb = FrankaPickEnv(render_mode="rgb_array", render_size=96)
+    rgb.reset(seed=0)
+    frame = rgb.render()
+    assert frame.shape == (96, 96, 3) and frame.dtype == np.uint8
+    rgb.close()
+    with pytest.warns(UserWarning):
+        assert env.render() is None
+
+
+def test_expert_succeeds_on_seeded_episodes(env):
+    for seed in range(5):
+        _, info = run_expert(env, seed=seed, steps=env.max_steps)
+        assert info["success"], f"seed {seed}"
+        assert info["distance"] < env.distance_threshold
