@@ -1,3 +1,5 @@
+from collections.abc import Iterator
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -11,7 +13,7 @@ CORNERS = ((0.0, -0.15), (0.0, 0.15), (0.15, -0.15), (0.15, 0.15))
 
 
 @pytest.fixture(scope="module")
-def env():
+def env() -> Iterator[FrankaPickEnv]:
     e = FrankaPickEnv()
     yield e
     e.close()
@@ -27,6 +29,7 @@ def project(env: FrankaPickEnv, point: np.ndarray) -> tuple[float, float]:
 
 
 def run_expert(env: FrankaPickEnv, seed: int, steps: int) -> tuple[np.ndarray, dict]:
+    """Let the expert drive up to `steps` steps; returns the observations and the last info."""
     obs, info = env.reset(seed=seed)
     expert = FSMExpert()
     frames = [obs]
@@ -38,9 +41,11 @@ def run_expert(env: FrankaPickEnv, seed: int, steps: int) -> tuple[np.ndarray, d
     return np.array(frames), info
 
 
+@pytest.mark.filterwarnings("ignore:.*alternative render modes")
 def test_passes_gymnasium_env_checker():
     check_env(FrankaPickEnv(), skip_render_check=True)
-    check_env(gym.make("FrankaPick-v0", render_mode="rgb_array").unwrapped)
+    # Not through gym.make: with a spec, check_env would also open render_mode="human", the GUI.
+    check_env(FrankaPickEnv(render_mode="rgb_array"))
 
 
 def test_registered_spaces_and_info():
@@ -97,7 +102,7 @@ def test_camera_sees_the_cube_at_each_corner_of_the_start_range(env, corner):
     row, col = project(env, info["object"])
     assert 2 <= row < env.image_size - 2 and 2 <= col < env.image_size - 2
     r, c = int(row), int(col)
-    changed = np.abs(obs[0].astype(int) - without[0])[r - 2:r + 3, c - 2:c + 3] > 20
+    changed = np.abs(obs[0].astype(int) - without[0])[r - 2 : r + 3, c - 2 : c + 3] > 20
     assert changed.sum() >= 4, "the cube does not show where it projects"
 
 
@@ -110,9 +115,9 @@ def test_gripper_is_in_view_at_the_start(env):
 def test_goal_marker_looks_different_from_the_cube_and_does_not_collide(env):
     obs, info = env.reset(seed=0, options={"object_xy": (0.1, 0.1)})
     row, col = (int(v) for v in project(env, info["object"]))
-    cube = obs[0, row - 1:row + 2, col - 1:col + 2].astype(int)
+    cube = obs[0, row - 1 : row + 2, col - 1 : col + 2].astype(int)
     row, col = (int(v) for v in project(env, info["goal"] - (0.0, 0.0, OBJECT_SIZE / 2)))
-    goal = obs[0, row - 1:row + 2, col - 1:col + 2].astype(int)
+    goal = obs[0, row - 1 : row + 2, col - 1 : col + 2].astype(int)
     assert abs(np.median(cube) - np.median(goal)) > 25
     marker = env.sim._bodies_idx["goal_marker"]
     assert env.sim.physics_client.getCollisionShapeData(marker, -1) == ()
@@ -135,6 +140,13 @@ def test_truncated_after_max_steps_and_rejects_bad_input():
     env.close()
     with pytest.raises(ValueError):
         FrankaPickEnv(render_mode="video")
+
+
+def test_human_mode_without_a_display_raises_instead_of_ending_the_process(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    with pytest.raises(RuntimeError, match="display"):
+        FrankaPickEnv(render_mode="human")
 
 
 def test_rgb_array_render_is_a_frame_and_none_mode_warns(env):

@@ -1,0 +1,1 @@
+"""Measurements that are not tests: speed benchmarks and expert success rates."""

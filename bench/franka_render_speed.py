@@ -1,0 +1,75 @@
+"""Steps per second, with the image rendered every step, of stock panda-gym and of FrankaPick.
+
+    python -m bench.franka_render_speed --steps 300 --rounds 3
+
+Stock is PandaPickAndPlace-v3 with the Tiny renderer and env.render() called after every step at
+the same resolution as our observation; ours is FrankaPickEnv, whose step returns the image.
+Both take random actions and reset when an episode ends. Rounds alternate between the two, so
+that a background load slows both alike; the median round is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import gymnasium as gym
+import panda_gym  # noqa: F401  (registers PandaPickAndPlace-v3)
+
+from franka_pick.env import FrankaPickEnv
+
+
+def steps_per_second(env: gym.Env, steps: int, render: bool, seed: int = 0) -> float:
+    """Time `steps` random steps of `env`.
+
+    Args:
+        env: the env to drive.
+        steps: number of timed steps.
+        render: call env.render() after each step, as the stock env needs to make an image.
+        seed: seeds the first reset and the actions.
+
+    Returns:
+        Steps per second.
+    """
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if render:
+            env.render()
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=300, help="timed steps per env and round")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds; the median is printed")
+    parser.add_argument("--image-size", type=int, default=64, help="side of the square image, pixels")
+    args = parser.parse_args()
+    n = args.image_size
+    stock = gym.make("PandaPickAndPlace-v3", render_mode="rgb_array", renderer="Tiny", render_width=n, render_height=n)
+    ours = FrankaPickEnv(image_size=n)
+    # name -> (env, whether step needs a render() call to produce the image)
+    runs = {"stock panda-gym PandaPickAndPlace-v3": (stock, True), "ours FrankaPick-v0": (ours, False)}
+    for env, render in runs.values():  # warm up: the first renders load meshes
+        steps_per_second(env, 10, render)
+    rates: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(args.rounds):
+        for name, (env, render) in runs.items():
+            rates[name].append(steps_per_second(env, args.steps, render))
+    print(f"{n}x{n} image every step, {args.steps} random steps x {args.rounds} rounds, steps/s:")
+    medians = {name: statistics.median(values) for name, values in rates.items()}
+    for name, values in rates.items():
+        print(f"  {name:<38} median {medians[name]:7.1f}   rounds {', '.join(f'{v:.1f}' for v in values)}")
+    stock_rate, ours_rate = medians.values()
+    print(f"  speed-up {ours_rate / stock_rate:.1f}x")
+    for env, _ in runs.values():
+        env.close()
+
+
+if __name__ == "__main__":
+    main()

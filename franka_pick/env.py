@@ -1,0 +1,375 @@
+"""The Franka pick-and-place world: a Panda arm on a table must carry a cube onto a goal square.
+
+Units: metres in PyBullet's world frame, z up, the table top at z = 0, the robot base at
+(-0.6, 0, 0) as in panda-gym. One step is panda-gym's: 20 physics substeps of 2 ms, so 0.04 s.
+The action is panda-gym's end-effector control (dx, dy, dz, gripper) in [-1, 1]: the arm aims
+0.05 m * (dx, dy, dz) from where the end effector is, the fingers 0.2 m * gripper wider than
+they are. The policy sees only a grayscale image from a fixed camera; the true state travels
+in `info` for the expert.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+import pybullet_data
+from panda_gym.envs.core import RobotTaskEnv, Task
+from panda_gym.envs.robots.panda import Panda
+from panda_gym.pybullet import PyBullet
+
+from common.image import to_grayscale
+
+OBJECT_SIZE = 0.04
+DEFAULT_GOAL = (0.2, 0.0, OBJECT_SIZE / 2)
+ROBOT_BASE = (-0.6, 0.0, 0.0)
+# Colours whose grays (common.image.to_grayscale, lit from the camera) keep the parts apart in the
+# observation: near-black fingers (about 33), the red goal (75), the green cube (110-125), the
+# arm, the white table (210); values read off rendered 64 x 64 observations.
+OBJECT_RGBA = (0.1, 0.9, 0.1, 1.0)
+GOAL_RGBA = (0.9, 0.1, 0.1, 1.0)
+ARM_RGBA = (0.75, 0.75, 0.8, 1.0)
+HAND_RGBA = (0.15, 0.15, 0.15, 1.0)
+HAND_LINKS = (8, 9, 10)  # panda_hand and both fingers (a link has the index of the joint above it)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A fixed pinhole camera, as PyBullet's computeViewMatrixFromYawPitchRoll takes it.
+
+    The default looks down at 45 degrees from the front right of the table, framed (by looking
+    at rendered frames) so that the cube at every corner of the start range, the goal and the
+    fingers over the whole reach stay in view, and enough of the arm shows its pose.
+
+    Attributes:
+        target: the point looked at (x, y, z).
+        distance: from the camera to `target`.
+        yaw: degrees about z; 0 puts the camera on the -y side looking along +y, 90 on the +x
+            side looking back at the robot.
+        pitch: degrees, negative looks down.
+        fov: vertical field of view, degrees.
+    """
+
+    target: tuple[float, float, float] = (0.06, 0.02, 0.09)
+    distance: float = 0.75
+    yaw: float = 45.0
+    pitch: float = -45.0
+    fov: float = 50.0
+
+    def view_matrix(self) -> tuple[float, ...]:
+        """The 4x4 view matrix, column-major as PyBullet wants it."""
+        return tuple(
+            p.computeViewMatrixFromYawPitchRoll(
+                cameraTargetPosition=self.target,
+                distance=self.distance,
+                yaw=self.yaw,
+                pitch=self.pitch,
+                roll=0.0,
+                upAxisIndex=2,
+            )
+        )
+
+    def eye(self) -> np.ndarray:
+        """The camera's position (x, y, z)."""
+        view = np.array(self.view_matrix()).reshape(4, 4).T
+        return -view[:3, :3].T @ view[:3, 3]
+
+    def projection_matrix(self) -> tuple[float, ...]:
+        """The 4x4 projection matrix for a square image."""
+        # Near and far planes close around the scene for depth precision (the goal square lies 1 mm
+        # above the table), the far one still beyond the floor's edge.
+        return tuple(p.computeProjectionMatrixFOV(fov=self.fov, aspect=1.0, nearVal=0.05, farVal=10.0))
+
+
+def write_low_poly_urdf(folder: str) -> str:
+    """Write a copy of pybullet_data's Panda URDF whose visual shapes are its collision meshes.
+
+    The stock visual meshes hold about 100k triangles and the collision meshes about 3.5k (face
+    counts of pybullet_data/franka_panda/meshes/*/*.obj). The arm keeps its silhouette and a
+    64 x 64 Tiny frame without shadows took 1.4 ms instead of 17.8 ms (getCameraImage in a loop,
+    one core shared with another job). Colours are set after loading, in `LowPolyPanda`.
+
+    Args:
+        folder: where to write the file; mesh paths in it are absolute, so only this file is written.
+
+    Returns:
+        The URDF's path.
+    """
+    source = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
+    root = ET.parse(source).getroot()
+    for link in root.iter("link"):
+        visual, collision = link.find("visual"), link.find("collision")
+        if visual is None or collision is None:
+            continue
+        geometry = visual.find("geometry")
+        index = list(visual).index(geometry)
+        visual.remove(geometry)
+        visual.insert(index, collision.find("geometry"))
+    for mesh in root.iter("mesh"):
+        relative = mesh.get("filename").removeprefix("package://")
+        mesh.set("filename", os.path.join(os.path.dirname(source), relative))
+    path = os.path.join(folder, "panda_low_poly.urdf")
+    ET.ElementTree(root).write(path)
+    return path
+
+
+class LowPolyPanda(Panda):
+    """panda-gym's Panda (same joints, control and dynamics) drawn with its collision meshes."""
+
+    def _load_robot(self, file_name: str, base_position: np.ndarray) -> None:
+        # PyBullet reads the URDF and its meshes during loadURDF only, so the copy can go at once.
+        with tempfile.TemporaryDirectory() as folder:
+            super()._load_robot(write_low_poly_urdf(folder), base_position)
+        body = self.sim._bodies_idx[self.body_name]
+        client = self.sim.physics_client
+        for link in range(-1, client.getNumJoints(body)):
+            rgba = HAND_RGBA if link in HAND_LINKS else ARM_RGBA
+            client.changeVisualShape(body, link, rgbaColor=rgba, specularColor=(0.0, 0.0, 0.0))
+
+
+class PickTask(Task):
+    """A cube to bring onto a fixed goal on the table.
+
+    Args:
+        sim: the simulation.
+        obj_range: the cube starts uniformly at 0 <= x <= obj_range, -obj_range <= y <= obj_range.
+        distance_threshold: success when the cube centre is closer than this to the goal.
+        goal: the goal position (x, y, z); z is the cube centre's height when it rests on the table.
+    """
+
+    def __init__(
+        self,
+        sim: PyBullet,
+        obj_range: float = 0.15,
+        distance_threshold: float = 0.05,
+        goal: tuple[float, float, float] = DEFAULT_GOAL,
+    ) -> None:
+        super().__init__(sim)
+        self.obj_range = float(obj_range)
+        self.distance_threshold = float(distance_threshold)
+        self.goal = np.array(goal, dtype=np.float64)
+        with self.sim.no_rendering():
+            self.sim.create_plane(z_offset=-0.4)
+            self.sim.create_table(length=1.1, width=0.7, height=0.4, x_offset=-0.3)
+            # panda-gym's target is a ghost cube that the Tiny renderer draws as an opaque twin
+            # of the object; a flat square as wide as the success region cannot be mistaken for it.
+            self.sim.create_box(
+                body_name="goal_marker",
+                half_extents=np.array([self.distance_threshold, self.distance_threshold, 0.001]),
+                mass=0.0,
+                ghost=True,
+                position=np.array([self.goal[0], self.goal[1], 0.001]),
+                rgba_color=np.array(GOAL_RGBA),
+            )
+        client = self.sim.physics_client
+        half_extents = np.full(3, OBJECT_SIZE / 2)
+        self._object_shapes = {
+            "baseVisualShapeIndex": client.createVisualShape(
+                p.GEOM_BOX, halfExtents=half_extents, rgbaColor=OBJECT_RGBA, specularColor=(0.0, 0.0, 0.0)
+            ),
+            "baseCollisionShapeIndex": client.createCollisionShape(p.GEOM_BOX, halfExtents=half_extents),
+        }
+
+    def reset(self, object_xy: tuple[float, float] | None = None) -> None:
+        """Place the cube at rest, at `object_xy` or at a uniform draw from `self.np_random`."""
+        if object_xy is None:
+            object_xy = self.np_random.uniform((0.0, -self.obj_range), (self.obj_range, self.obj_range))
+        position = (float(object_xy[0]), float(object_xy[1]), OBJECT_SIZE / 2)
+        # A new body rather than a moved one: PyBullet keeps the contact points of a body that
+        # stays in touch (the cube on the table) to warm start its solver, so a moved cube would
+        # carry a trace of the last episode into this one.
+        client = self.sim.physics_client
+        if "object" in self.sim._bodies_idx:
+            client.removeBody(self.sim._bodies_idx["object"])
+        self.sim._bodies_idx["object"] = client.createMultiBody(
+            baseMass=1.0, basePosition=position, **self._object_shapes
+        )
+
+    def get_obs(self) -> np.ndarray:
+        """The cube's position."""
+        return self.sim.get_base_position("object")
+
+    def get_achieved_goal(self) -> np.ndarray:
+        """The cube's position."""
+        return self.sim.get_base_position("object")
+
+    def is_success(
+        self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: dict[str, Any] | None = None
+    ) -> np.ndarray:
+        """Whether the cube is within `distance_threshold` of the goal."""
+        d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
+        return np.array(d < self.distance_threshold, dtype=bool)
+
+    def compute_reward(
+        self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: dict[str, Any] | None = None
+    ) -> np.ndarray:
+        """panda-gym's sparse reward: 0 on success, -1 otherwise."""
+        return self.is_success(achieved_goal, desired_goal).astype(np.float32) - 1.0
+
+
+class FrankaPickEnv(RobotTaskEnv):
+    """Pick the cube and put it on the goal square, seen through a fixed grayscale camera.
+
+    RobotTaskEnv.__init__ is not called: it builds a Dict space of state vectors from a first
+    reset. This class sets the attributes that the inherited methods use (close; save_state and
+    restore_state within one episode, as reset makes a new cube) and replaces reset, step and render.
+
+    Args:
+        image_size: side of the square observation image, in pixels.
+        max_steps: steps before the episode is truncated.
+        obj_range: the cube starts uniformly at 0 <= x <= obj_range, -obj_range <= y <= obj_range.
+        distance_threshold: success when the cube centre is closer than this to the goal.
+        render_mode: None, "rgb_array" (render() returns a `render_size` RGB frame) or "human"
+            (the PyBullet GUI; needs a display).
+        render_size: side of the frames render() returns.
+        camera: the fixed camera of both the observation and render().
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        image_size: int = 64,
+        max_steps: int = 100,
+        obj_range: float = 0.15,
+        distance_threshold: float = 0.05,
+        render_mode: str | None = None,
+        render_size: int = 256,
+        camera: Camera | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        if image_size < 16:
+            raise ValueError(f"image_size must be at least 16, got {image_size}")
+        if render_mode == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            # Without an X server PyBullet's GUI does not fail: it ends the whole process.
+            raise RuntimeError("render_mode='human' opens the PyBullet GUI, which needs a display; DISPLAY is not set")
+        self.image_size = int(image_size)
+        self.max_steps = int(max_steps)
+        self.render_size = int(render_size)
+        self.camera = camera or Camera()
+        # PyBullet's GUI only for a window; otherwise DIRECT with the CPU (Tiny) renderer.
+        self.sim = PyBullet(render_mode="human" if render_mode == "human" else "rgb_array", renderer="Tiny")
+        self.render_mode = render_mode
+        self.robot = LowPolyPanda(self.sim, block_gripper=False, base_position=np.array(ROBOT_BASE), control_type="ee")
+        self.task = PickTask(self.sim, obj_range=obj_range, distance_threshold=distance_threshold)
+        self.compute_reward = self.task.compute_reward
+        self._saved_goal: dict[int, np.ndarray] = {}
+        self._view = self.camera.view_matrix()
+        self._projection = self.camera.projection_matrix()
+        # Lit from the camera, every face it sees is about equally bright, so the cube's sides do
+        # not darken to the goal's gray (with PyBullet's default light they did: 87 against 80).
+        self._light = tuple(self.camera.eye() - np.array(self.camera.target))
+        if render_mode == "human":
+            self.sim.place_visualizer(
+                np.array(self.camera.target), self.camera.distance, self.camera.yaw, self.camera.pitch
+            )
+        self.observation_space = gym.spaces.Box(0, 255, (1, self.image_size, self.image_size), np.uint8)
+        self.action_space = self.robot.action_space
+        self._steps = 0
+
+    @property
+    def distance_threshold(self) -> float:
+        """Success radius around the goal, metres."""
+        return self.task.distance_threshold
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode: the arm in panda-gym's neutral pose (fingers closed), the cube at rest.
+
+        Args:
+            seed: seeds the cube's start draw.
+            options: {"object_xy": (x, y)} places the cube instead of drawing its start.
+
+        Returns:
+            (observation, info).
+        """
+        gym.Env.reset(self, seed=seed)
+        # The task draws from the env's generator: RobotTaskEnv.reset gives it fresh entropy on
+        # an unseeded reset, which would make episodes after the first irreproducible.
+        self.task.np_random = self.np_random
+        with self.sim.no_rendering():
+            self.robot.reset()
+            self.task.reset((options or {}).get("object_xy"))
+        self._steps = 0
+        return self._get_obs(), self._info()
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply the end-effector action for one step (0.04 s).
+
+        Returns:
+            (observation, reward, terminated, truncated, info): reward is panda-gym's sparse one,
+            0 on success and -1 otherwise; terminated on success.
+        """
+        a = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {action!r}")
+        self.robot.set_action(a)
+        self.sim.step()
+        self._steps += 1
+        info = self._info()
+        terminated = info["success"]
+        truncated = not terminated and self._steps >= self.max_steps
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), 0.0 if terminated else -1.0, terminated, truncated, info
+
+    def _info(self) -> dict[str, Any]:
+        obj = self.sim.get_base_position("object")
+        goal = self.task.get_goal()
+        distance = float(np.linalg.norm(obj - goal))
+        return {
+            "ee": self.robot.get_ee_position(),
+            "fingers": float(self.robot.get_fingers_width()),
+            "object": obj,
+            "goal": goal,
+            "distance": distance,
+            "grasp": self._grasped(),
+            "success": distance < self.task.distance_threshold,
+        }
+
+    def _grasped(self) -> bool:
+        """Whether both fingers touch the cube."""
+        client = self.sim.physics_client
+        robot, obj = self.sim._bodies_idx["panda"], self.sim._bodies_idx["object"]
+        return all(
+            len(client.getContactPoints(bodyA=robot, bodyB=obj, linkIndexA=int(finger))) > 0
+            for finger in self.robot.fingers_indices
+        )
+
+    def _camera_image(self, size: int) -> np.ndarray:
+        """The fixed camera's RGB image (size, size, 3)."""
+        # No shadows and no segmentation mask: both cost render time and the observation needs neither.
+        _, _, rgba, _, _ = self.sim.physics_client.getCameraImage(
+            size,
+            size,
+            viewMatrix=self._view,
+            projectionMatrix=self._projection,
+            lightDirection=self._light,
+            shadow=0,
+            flags=p.ER_NO_SEGMENTATION_MASK,
+            renderer=p.ER_TINY_RENDERER,
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[..., :3]
+
+    def _get_obs(self) -> np.ndarray:
+        return to_grayscale(self._camera_image(self.image_size))
+
+    def render(self) -> np.ndarray | None:
+        """rgb_array: the camera's RGB frame (render_size, render_size, 3). human: keep the GUI at real time."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode")
+            return None
+        if self.render_mode == "rgb_array":
+            return self._camera_image(self.render_size)
+        time.sleep(self.sim.dt)
+        return None

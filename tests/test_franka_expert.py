@@ -1,0 +1,64 @@
+from typing import Any
+
+import numpy as np
+import pytest
+
+from franka_pick.env import FrankaPickEnv
+from franka_pick.expert import FSMExpert, Phase
+
+GOAL = np.array([0.2, 0.0, 0.02])
+
+
+def info(ee: list[float], obj: list[float], fingers: float = 0.08, grasp: bool = False) -> dict[str, Any]:
+    """An info as FrankaPickEnv reports it, goal at the default."""
+    return {"ee": np.array(ee), "object": np.array(obj), "goal": GOAL.copy(), "fingers": fingers, "grasp": grasp}
+
+
+@pytest.mark.parametrize(
+    ("state", "phase"),
+    [
+        (info([0.0, 0.0, 0.2], [0.1, 0.1, 0.02]), Phase.MOVE_TO_OBJECT),
+        (info([0.1, 0.1, 0.022], [0.1, 0.1, 0.02]), Phase.GRAB_OBJECT),
+        (info([0.1, 0.1, 0.02], [0.1, 0.1, 0.02], fingers=0.04, grasp=True), Phase.MOVE_TO_GOAL),
+        (info([0.19, 0.0, 0.04], [0.19, 0.0, 0.04], fingers=0.04, grasp=True), Phase.RELEASE_OBJECT),
+        # Lost: the fingers closed on nothing far above the cube.
+        (info([0.1, 0.1, 0.15], [0.05, 0.0, 0.02], fingers=0.0), Phase.MOVE_TO_OBJECT),
+    ],
+)
+def test_phase_is_read_off_the_state(state, phase):
+    assert FSMExpert().phase(state) is phase
+
+
+def test_actions_are_bounded_and_point_the_right_way():
+    expert = FSMExpert()
+    far = expert(info([0.0, 0.0, 0.2], [0.1, 0.1, 0.02]))
+    assert far.dtype == np.float32 and far.shape == (4,)
+    assert np.linalg.norm(far[:3]) <= 1.0 + 1e-6 and far[0] > 0 and far[1] > 0 and far[3] > 0
+    # Aligned and open over the cube: descend; closed fingers: stay up until open.
+    assert expert(info([0.1, 0.1, 0.08], [0.1, 0.1, 0.02]))[2] < 0
+    assert expert(info([0.1, 0.1, 0.08], [0.1, 0.1, 0.02], fingers=0.0))[2] >= 0
+    assert expert(info([0.1, 0.1, 0.022], [0.1, 0.1, 0.02]))[3] < 0  # grab: close
+    carry = expert(info([0.1, 0.1, 0.02], [0.1, 0.1, 0.02], fingers=0.04, grasp=True))
+    assert carry[0] > 0 and carry[2] > 0 and carry[3] < 0  # lift towards the goal, keep closed
+    assert FSMExpert(max_speed=0.5)(info([0.0, 0.0, 0.2], [0.1, 0.1, 0.02]))[:3] @ far[:3] > 0
+
+
+def test_expert_picks_the_cube_up_again_after_it_is_dropped():
+    env = FrankaPickEnv()
+    expert = FSMExpert()
+    _, state = env.reset(seed=0, options={"object_xy": (0.0, 0.15)})
+    while expert.phase(state) is not Phase.MOVE_TO_GOAL:
+        _, _, _, _, state = env.step(expert(state))
+    for _ in range(2):  # lift it, then let go mid-air
+        _, _, _, _, state = env.step(expert(state))
+    assert state["grasp"] and state["object"][2] > 0.04
+    for _ in range(4):
+        _, _, _, _, state = env.step(np.array([0.0, 0.0, 0.0, 1.0]))
+    assert expert.phase(state) is Phase.MOVE_TO_OBJECT and not state["success"]
+    terminated = False
+    for _ in range(env.max_steps):
+        _, _, terminated, truncated, state = env.step(expert(state))
+        if terminated or truncated:
+            break
+    assert terminated and state["success"]
+    env.close()
