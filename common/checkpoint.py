@@ -7,8 +7,10 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torch import nn
 
 from common.fileio import atomic_write_bytes
+from common.task import Task
 
 CHECKPOINT_FORMAT = "dagger-checkpoint/1"
 
@@ -50,3 +52,23 @@ def load_checkpoint(path: str | Path, task: str) -> dict[str, Any]:
     if ckpt.get("task") != task:
         raise CheckpointError(f"{path}: checkpoint of task {ckpt.get('task')!r}, expected {task!r}")
     return ckpt
+
+
+def load_policy(path: str | Path, task: Task) -> tuple[nn.Module, dict[str, Any]]:
+    """Rebuild the policy a checkpoint of `task` describes and load its weights.
+
+    Returns:
+        (policy in eval mode on the CPU, the checkpoint dict).
+
+    Raises:
+        CheckpointError: naming the file, when it is unreadable, of another task, or its
+            weights do not fit the policy its settings build (another image size, say).
+    """
+    ckpt = load_checkpoint(path, task.name)
+    try:
+        policy = task.make_policy(**ckpt["policy"])
+        policy.load_state_dict(ckpt["state_dict"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        reason = str(e).strip().splitlines()[0][:120] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"{path}: weights do not fit the policy it describes ({reason})") from None
+    return policy.eval(), ckpt

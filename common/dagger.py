@@ -27,7 +27,7 @@ from common.cli import arg
 from common.dataset import SHARD_GLOB, AggregatedDataset
 from common.fileio import atomic_write_bytes
 from common.plots import plot_learning_curve
-from common.rollout import evaluate, policy_actor, summarize
+from common.rollout import evaluate, policy_actor, resolve_device, summarize
 from common.task import Expert, Task
 from common.train import train_policy, validation_mask
 
@@ -80,15 +80,6 @@ class DaggerConfig:
         if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
             raise ValueError(f"--device must be auto, cpu or cuda[:N], got {self.device!r}")
         beta_schedule(self.beta_schedule, self.beta_base, self.iterations)  # validates both
-
-
-def resolve_device(name: str) -> torch.device:
-    """'auto' is CUDA when available, else the CPU."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"--device {name}: CUDA is not available on this machine")
-    return torch.device(name)
 
 
 def collect(
@@ -240,6 +231,9 @@ def run_dagger(
         tqdm.write(format_row(row))
     env.close()
     plot_learning_curve(rows, models_dir / "learning_curve.png", title=f"DAgger on {task.name}")
+    best_row = rows[best_iteration - 1]
+    tqdm.write(f"done: {len(rows)} iterations; best is iteration {best_iteration} (validation success "
+               f"{best_row['val_success_rate']:.2f}), saved as {models_dir / 'best.pth'}")
     return rows
 
 

@@ -10,10 +10,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from common.cli import arg
+from common.checkpoint import CheckpointError, load_policy
+from common.cli import arg, guarded, parse_config
 from common.fileio import atomic_write_bytes
 from common.plots import plot_error_curves
-from common.rollout import Actor, evaluate, summarize
+from common.rollout import Actor, evaluate, policy_actor, resolve_device, summarize
 from common.task import Task
 
 
@@ -40,13 +41,32 @@ class EpisodesConfig:
             raise ValueError(f"--plot must name a .png file, got {self.plot!r}")
 
 
+@dataclass
+class ReplayConfig(EpisodesConfig):
+    """Replay a checkpoint."""
+
+    model: str = arg("", "checkpoint file (model_N.pth, best.pth, pretrained.pth)", positional=True)
+
+
+def replay_main(task: Task, description: str, prog: str) -> None:
+    """The whole replay script: parse a ReplayConfig, load the checkpoint, play its episodes."""
+
+    def main() -> None:
+        cfg = parse_config(ReplayConfig, description, prog=prog)
+        policy, ckpt = load_policy(cfg.model, task)
+        device = resolve_device(cfg.device)
+        policy.to(device)
+        play(task, ckpt["env"], lambda env: policy_actor(policy, device), cfg, label=cfg.model)
+
+    guarded(main, (CheckpointError, ValueError, OSError, RuntimeError))
+
+
 def play(
     task: Task,
     env_kwargs: dict[str, Any],
     make_actor: Callable[[gym.Env], Actor],
     cfg: EpisodesConfig,
     label: str,
-    threshold: float | None = None,
 ) -> dict[str, Any]:
     """Run cfg.episodes seeded episodes, print them, and write the requested plot, video and JSON.
 
@@ -56,7 +76,6 @@ def play(
         make_actor: builds the actor for the env.
         cfg: episodes and outputs.
         label: what acts, for messages and the JSON's "model".
-        threshold: success distance drawn on the plot.
 
     Returns:
         The results dict that --json writes.
@@ -88,7 +107,7 @@ def play(
     if cfg.json:
         atomic_write_bytes(cfg.json, (json.dumps(result, indent=2) + "\n").encode())
     if cfg.plot:
-        plot_error_curves(episodes, cfg.plot, title=f"{task.name}: {label}", threshold=threshold)
+        plot_error_curves(episodes, cfg.plot, title=f"{task.name}: {label}", threshold=task.success_distance)
     if cfg.video:
         import imageio.v3 as iio
 

@@ -30,6 +30,15 @@ class Episode:
     frames: list[np.ndarray] = field(default_factory=list)
 
 
+def resolve_device(name: str) -> torch.device:
+    """'auto' is CUDA when available, else the CPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {name}: CUDA is not available on this machine")
+    return torch.device(name)
+
+
 def policy_actor(policy: nn.Module, device: torch.device) -> Actor:
     """Wrap a policy so it acts from the image alone."""
 

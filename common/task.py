@@ -25,6 +25,7 @@ class Task:
         make_policy: policy kwargs -> torch module mapping images to actions.
         final_error: info of an episode's last step -> the task's error (e.g. distance to goal).
         error_series: info of one step -> named distances plotted against time in replay.
+        success_distance: the error at or below which an episode succeeds, drawn on plots.
     """
 
     name: str
@@ -33,3 +34,4 @@ class Task:
     make_policy: Callable[..., nn.Module]
     final_error: Callable[[dict[str, Any]], float]
     error_series: Callable[[dict[str, Any]], dict[str, float]]
+    success_distance: float

@@ -44,10 +44,7 @@ def main() -> None:
         "formula": cfg.formula, "kp1": cfg.kp1, "kp2": cfg.kp2, "obstacle_clip": cfg.obstacle_clip, "d": cfg.d
     }
     policy_kwargs = {"image_size": cfg.image_size}
-    rows = run_dagger(TASK, cfg, env_kwargs, expert_kwargs, policy_kwargs)
-    best = max(rows, key=lambda r: (r["val_success_rate"], -r["val_mean_final_error"]))
-    print(f"done: {len(rows)} iterations; best is iteration {best['iteration']} "
-          f"(validation success {best['val_success_rate']:.2f}), saved as {cfg.models_dir}/best.pth")
+    run_dagger(TASK, cfg, env_kwargs, expert_kwargs, policy_kwargs)
 
 
 if __name__ == "__main__":

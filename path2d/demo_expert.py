@@ -29,7 +29,7 @@ def main() -> None:
         expert = TASK.make_expert(env, **expert_kwargs)
         return lambda obs, info: expert(info)
 
-    play(TASK, {"image_size": cfg.image_size}, make_actor, cfg, label=f"APF expert ({cfg.formula})", threshold=10.0)
+    play(TASK, {"image_size": cfg.image_size}, make_actor, cfg, label=f"APF expert ({cfg.formula})")
 
 
 if __name__ == "__main__":

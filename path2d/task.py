@@ -22,4 +22,5 @@ TASK = Task(
     make_policy=build_policy,
     final_error=lambda info: info["distance"],
     error_series=lambda info: {"distance to goal": info["distance"]},
+    success_distance=10.0,
 )

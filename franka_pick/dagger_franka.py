@@ -1,0 +1,49 @@
+"""Train a CNN to pick and place with the Franka from pixels with DAgger, taught by the FSM expert.
+
+    python -m franka_pick.dagger_franka           # the report's settings: b = 0.3, T = 200, lr = 1e-4
+    python -m franka_pick.dagger_franka --help    # every flag and its default
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from common.checkpoint import CheckpointError
+from common.cli import arg, guarded, parse_config
+from common.dagger import DaggerConfig, run_dagger
+from common.dataset import DatasetError
+from franka_pick.task import TASK
+
+
+@dataclass
+class Config(DaggerConfig):
+    """DAgger on franka_pick."""
+
+    iterations: int = arg(10, "DAgger iterations N")
+    steps_per_iter: int = arg(200, "environment steps T collected per iteration")
+    beta_base: float = arg(0.3, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
+    models_dir: str = arg("models/franka_pick", "where model_N.pth, best.pth, metrics and the learning curve go")
+    data_dir: str = arg("data/franka_pick", "where the aggregated dataset's shards go")
+    obj_range: float = arg(0.15, "the cube starts at 0 <= x <= range, -range <= y <= range (metres)")
+    distance_threshold: float = arg(0.05, "e: success when the cube is this close to the goal (metres)")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.image_size < 16:
+            raise ValueError(f"--image-size must be >= 16 for the CNN, got {self.image_size}")
+        if not 0 <= self.obj_range <= 0.2:
+            raise ValueError(f"--obj-range must be in [0, 0.2] metres, got {self.obj_range}")
+        if self.distance_threshold <= 0:
+            raise ValueError(f"--distance-threshold must be positive, got {self.distance_threshold}")
+
+
+def main() -> None:
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog="python -m franka_pick.dagger_franka")
+    env_kwargs = {
+        "image_size": cfg.image_size, "obj_range": cfg.obj_range, "distance_threshold": cfg.distance_threshold
+    }
+    run_dagger(TASK, cfg, env_kwargs, {}, {"image_size": cfg.image_size})
+
+
+if __name__ == "__main__":
+    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError))

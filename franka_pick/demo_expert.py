@@ -1,0 +1,33 @@
+"""Let the FSM expert drive franka_pick, with the same outputs as replay.
+
+    python -m franka_pick.demo_expert --episodes 200 --seed 0 --json expert.json
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from common.cli import arg, guarded, parse_config
+from common.replay import EpisodesConfig, play
+from franka_pick.task import TASK
+
+
+@dataclass
+class Config(EpisodesConfig):
+    """Expert demonstrations."""
+
+    image_size: int = arg(64, "side of the observation image, pixels")
+
+
+def main() -> None:
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog="python -m franka_pick.demo_expert")
+
+    def make_actor(env):
+        expert = TASK.make_expert(env)
+        return lambda obs, info: expert(info)
+
+    play(TASK, {"image_size": cfg.image_size}, make_actor, cfg, label="FSM expert")
+
+
+if __name__ == "__main__":
+    guarded(main, (ValueError, OSError, RuntimeError))
