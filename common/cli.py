@@ -55,14 +55,14 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
     raise AssertionError("unreachable")
 
 
-def guarded(main: Callable[[], None], errors: tuple[type[BaseException], ...]) -> None:
-    """Run `main`; an expected error becomes one line on stderr and exit code 2."""
+def guarded(main: Callable[[], None], errors: tuple[type[BaseException], ...], prog: str | None = None) -> None:
+    """Run `main`; an expected error becomes one line on stderr, `prog: error: ...`, and exit code 2."""
     try:
         main()
     except errors as e:
-        fail(str(e))
+        fail(str(e), prog)
     except KeyboardInterrupt:
-        fail("interrupted")
+        fail("interrupted", prog)
 
 
 def arg(default: Any, help: str, **metadata: Any) -> Any:

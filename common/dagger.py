@@ -12,6 +12,8 @@ and collection episodes are drawn at or above COLLECTION_SEED, so the three neve
 from __future__ import annotations
 
 import json
+import logging
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -22,7 +24,7 @@ import torch
 from tqdm import tqdm
 
 from common.beta import SCHEDULES, beta_schedule
-from common.checkpoint import save_checkpoint
+from common.checkpoint import load_checkpoint, save_checkpoint
 from common.cli import arg
 from common.dataset import SHARD_GLOB, AggregatedDataset
 from common.fileio import atomic_write_bytes
@@ -36,6 +38,11 @@ COLLECTION_SEED = 10_000_000
 MIXING_MODES = ("blend", "switch")
 METRICS_FILE = "metrics.jsonl"
 MANIFEST_FILE = "run.json"
+OPTIMIZER_FILE = "optimizer.pth"
+# Settings a resumed run may change: they alter neither the data nor the weights.
+RESUME_MAY_CHANGE = ("iterations", "resume", "overwrite", "progress", "device", "verbose")
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -62,6 +69,8 @@ class DaggerConfig:
     data_dir: str = arg("data/task", "where the aggregated dataset's shards go")
     device: str = arg("auto", "torch device: auto (cuda when present), cpu, cuda")
     overwrite: bool = arg(False, "delete an existing run in models-dir and data-dir first")
+    resume: bool = arg(False, "continue the run in models-dir and data-dir from its last complete iteration")
+    verbose: bool = arg(False, "log the start of each phase of each iteration to stderr")
     progress: bool = arg(True, "show progress bars")
 
     def __post_init__(self) -> None:
@@ -80,6 +89,8 @@ class DaggerConfig:
         if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
             raise ValueError(f"--device must be auto, cpu or cuda[:N], got {self.device!r}")
         beta_schedule(self.beta_schedule, self.beta_base, self.iterations)  # validates both
+        if self.resume and self.overwrite:
+            raise ValueError("--resume and --overwrite exclude each other")
 
 
 def collect(
@@ -118,22 +129,54 @@ def collect(
     return np.stack(images), np.stack(labels).astype(np.float32), share / steps
 
 
-def _prepare_dirs(cfg: DaggerConfig) -> tuple[Path, Path]:
-    models_dir, data_dir = Path(cfg.models_dir), Path(cfg.data_dir)
+class ResumeError(ValueError):
+    """A run that cannot be resumed: nothing saved, or saved with other settings."""
+
+
+def _start_fresh(cfg: DaggerConfig, models_dir: Path, data_dir: Path) -> None:
+    """Check nothing would be overwritten (unless --overwrite), then clear the run's files."""
     existing = [p for p in (models_dir / MANIFEST_FILE, models_dir / METRICS_FILE) if p.exists()]
     existing += sorted(data_dir.glob(SHARD_GLOB))[:1] + sorted(models_dir.glob("model_*.pth"))[:1]
     if existing and not cfg.overwrite:
         raise FileExistsError(
-            f"a run already exists ({existing[0]}); pass --overwrite to replace it, "
+            f"a run already exists ({existing[0]}); pass --resume to continue it, --overwrite to replace it, "
             "or choose other --models-dir/--data-dir"
         )
     for path in list(data_dir.glob(SHARD_GLOB)) + list(models_dir.glob("model_*.pth")):
         path.unlink()
-    for name in (MANIFEST_FILE, METRICS_FILE, "best.pth", "learning_curve.png"):
+    for name in (MANIFEST_FILE, METRICS_FILE, OPTIMIZER_FILE, "best.pth", "learning_curve.png"):
         (models_dir / name).unlink(missing_ok=True)
-    models_dir.mkdir(parents=True, exist_ok=True)
-    data_dir.mkdir(parents=True, exist_ok=True)
-    return models_dir, data_dir
+
+
+def _check_resumable(cfg: DaggerConfig, models_dir: Path) -> dict[str, Any]:
+    """The saved manifest, once its config is shown to agree with `cfg`."""
+    path = models_dir / MANIFEST_FILE
+    try:
+        manifest = json.loads(path.read_text())
+        saved, done = manifest["config"], int(manifest["completed_iterations"])
+    except FileNotFoundError:
+        raise ResumeError(f"{path}: no run to resume (start one without --resume)") from None
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ResumeError(f"{path}: unreadable run manifest") from None
+    for name, value in asdict(cfg).items():
+        if name not in RESUME_MAY_CHANGE and saved.get(name) != value:
+            flag = "--" + name.replace("_", "-")
+            raise ResumeError(f"cannot resume: {flag} is {value!r} but the saved run used {saved.get(name)!r}")
+    if cfg.beta_schedule == "linear" and saved.get("iterations") != cfg.iterations:
+        raise ResumeError("cannot resume: a linear beta schedule depends on --iterations, which differs")
+    if done > cfg.iterations:
+        raise ResumeError(f"cannot resume: the saved run completed {done} iterations, more than --iterations")
+    return manifest
+
+
+def _write_manifest(models_dir: Path, task: Task, config: dict[str, Any], done: int, best: int) -> None:
+    manifest = {"task": task.name, "config": config, "completed_iterations": done, "best_iteration": best}
+    atomic_write_bytes(models_dir / MANIFEST_FILE, json.dumps(manifest, indent=2).encode())
+
+
+def _score(row: dict[str, Any]) -> tuple[float, float]:
+    """Validation success first, then lower mean final error."""
+    return row["val_success_rate"], -row["val_mean_final_error"]
 
 
 def run_dagger(
@@ -152,8 +195,21 @@ def run_dagger(
         expert_kwargs: for task.make_expert; stored in each checkpoint.
         policy_kwargs: for task.make_policy; stored in each checkpoint.
     """
+    if cfg.verbose:
+        logging.basicConfig(stream=sys.stderr, level=logging.DEBUG, format="%(message)s")
     device = resolve_device(cfg.device)
-    models_dir, data_dir = _prepare_dirs(cfg)
+    models_dir, data_dir = Path(cfg.models_dir), Path(cfg.data_dir)
+    config = asdict(cfg)
+    manifest = _check_resumable(cfg, models_dir) if cfg.resume else None
+    if manifest is None:
+        _start_fresh(cfg, models_dir, data_dir)
+        models_dir.mkdir(parents=True, exist_ok=True)
+        data_dir.mkdir(parents=True, exist_ok=True)
+        _write_manifest(models_dir, task, config, 0, 0)
+    done = manifest["completed_iterations"] if manifest else 0
+    for stale in list(models_dir.glob(".*.tmp")) + list(data_dir.glob(".*.tmp")):
+        stale.unlink()  # temporaries of writes that a killed run never finished
+
     torch.manual_seed(cfg.seed)
     torch.set_flush_denormal(True)  # denormal activations early in training slow CPU kernels several-fold
     schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
@@ -162,14 +218,26 @@ def run_dagger(
     policy = task.make_policy(**policy_kwargs).to(device)
     optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
     dataset = AggregatedDataset(data_dir, task.name, env.observation_space.shape, env.action_space.shape[0])
-    val_seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
-    config = asdict(cfg)
     rows: list[dict[str, Any]] = []
-    best: tuple[float, float] | None = None
-    best_iteration = 0
-    for i in range(1, cfg.iterations + 1):
+    if done:
+        dataset.load(done)
+        policy.load_state_dict(load_checkpoint(models_dir / f"model_{done}.pth", task.name)["state_dict"])
+        optimizer.load_state_dict(load_checkpoint(models_dir / OPTIMIZER_FILE, task.name)["optimizer"])
+        rows = [json.loads(line) for line in (models_dir / METRICS_FILE).read_text().splitlines()[:done]]
+        best_iteration = max(rows, key=_score)["iteration"]
+        # A run killed between writing best.pth and its manifest left the best of an unfinished iteration.
+        atomic_write_bytes(models_dir / "best.pth", (models_dir / f"model_{best_iteration}.pth").read_bytes())
+        tqdm.write(f"resuming after iteration {done} with {len(dataset)} samples")
+    else:
+        best_iteration = 0
+    val_seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
+    for i in range(done + 1, cfg.iterations + 1):
+        # Every random stream restarts from (seed, i), so a resumed iteration repeats exactly.
         rng = np.random.default_rng([cfg.seed, i])
+        torch.manual_seed(cfg.seed * 1_000_003 + i)
+        generator = torch.Generator().manual_seed(cfg.seed * 1_000_003 + i)
         beta = schedule(i)
+        log.debug("iteration %d: collect", i)
         t0 = time.perf_counter()
         images, labels, share = collect(
             env, expert, policy_actor(policy, device), beta, cfg.mixing, cfg.steps_per_iter, rng, cfg.explore_noise
@@ -177,7 +245,7 @@ def run_dagger(
         dataset.aggregate(i, images, labels)
         t1 = time.perf_counter()
 
-        generator = torch.Generator().manual_seed(cfg.seed * 1_000_003 + i)
+        log.debug("iteration %d: train", i)
         all_images, all_labels = dataset.arrays()
         if cfg.retrain_epochs > 0:
             policy = task.make_policy(**policy_kwargs).to(device)
@@ -191,6 +259,7 @@ def run_dagger(
         )
         t2 = time.perf_counter()
 
+        log.debug("iteration %d: evaluate", i)
         scores = summarize(evaluate(env, task, policy_actor(policy, device), val_seeds))
         t3 = time.perf_counter()
         row = {
@@ -209,6 +278,8 @@ def run_dagger(
             "eval_seconds": t3 - t2,
         }
         rows.append(row)
+        # Everything of iteration i is on disk before the manifest says it is complete.
+        log.debug("iteration %d: save", i)
         state = {k: v.detach().cpu() for k, v in policy.state_dict().items()}
         data = save_checkpoint(
             models_dir / f"model_{i}.pth",
@@ -221,19 +292,19 @@ def run_dagger(
             iteration=i,
             metrics=row,
         )
-        score = (scores["success_rate"], -scores["mean_final_error"])
-        if best is None or score > best:
-            best, best_iteration = score, i
+        if not best_iteration or _score(row) > _score(rows[best_iteration - 1]):
+            best_iteration = i
             atomic_write_bytes(models_dir / "best.pth", data)
+        save_checkpoint(models_dir / OPTIMIZER_FILE, task=task.name, iteration=i, optimizer=optimizer.state_dict())
         atomic_write_bytes(models_dir / METRICS_FILE, "".join(json.dumps(r) + "\n" for r in rows).encode())
-        manifest = {"task": task.name, "config": config, "completed_iterations": i, "best_iteration": best_iteration}
-        atomic_write_bytes(models_dir / MANIFEST_FILE, json.dumps(manifest, indent=2).encode())
+        _write_manifest(models_dir, task, config, i, best_iteration)
         tqdm.write(format_row(row))
     env.close()
-    plot_learning_curve(rows, models_dir / "learning_curve.png", title=f"DAgger on {task.name}")
-    best_row = rows[best_iteration - 1]
-    tqdm.write(f"done: {len(rows)} iterations; best is iteration {best_iteration} (validation success "
-               f"{best_row['val_success_rate']:.2f}), saved as {models_dir / 'best.pth'}")
+    if rows:
+        plot_learning_curve(rows, models_dir / "learning_curve.png", title=f"DAgger on {task.name}")
+        best_row = rows[best_iteration - 1]
+        tqdm.write(f"done: {len(rows)} iterations; best is iteration {best_iteration} (validation success "
+                   f"{best_row['val_success_rate']:.2f}), saved as {models_dir / 'best.pth'}")
     return rows
 
 

@@ -35,10 +35,14 @@ class DatasetError(ValueError):
     """A shard that is missing, corrupt, unsafe or does not belong to this run."""
 
 
+class _Refused(pickle.UnpicklingError):
+    pass
+
+
 class _RestrictedUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str) -> object:
         if (module, name) not in _ALLOWED_GLOBALS:
-            raise pickle.UnpicklingError(f"refused to load global {module}.{name}")
+            raise _Refused(f"refused to load global {module}.{name}")
         return super().find_class(module, name)
 
 
@@ -98,7 +102,7 @@ def load_shard(path: str | Path, task: str, image_shape: tuple[int, ...], action
         raise DatasetError(f"{path}: cannot read dataset shard ({e.strerror})") from None
     try:
         shard = _RestrictedUnpickler(io.BytesIO(raw)).load()
-    except pickle.UnpicklingError as e:
+    except _Refused as e:
         raise DatasetError(f"{path}: not a safe dataset shard ({e})") from None
     except Exception as e:  # truncated or random bytes surface as many exception types
         raise DatasetError(f"{path}: corrupt dataset shard ({type(e).__name__})") from None

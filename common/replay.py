@@ -58,7 +58,7 @@ def replay_main(task: Task, description: str, prog: str) -> None:
         policy.to(device)
         play(task, ckpt["env"], lambda env: policy_actor(policy, device), cfg, label=cfg.model)
 
-    guarded(main, (CheckpointError, ValueError, OSError, RuntimeError))
+    guarded(main, (CheckpointError, ValueError, OSError, RuntimeError), prog)
 
 
 def play(

@@ -15,6 +15,8 @@ from common.dataset import DatasetError
 from path2d.expert import FORMULAS
 from path2d.task import TASK
 
+PROG = "python -m path2d.dagger_path2d"
+
 
 @dataclass
 class Config(DaggerConfig):
@@ -38,7 +40,7 @@ class Config(DaggerConfig):
 
 
 def main() -> None:
-    cfg = parse_config(Config, __doc__.splitlines()[0], prog="python -m path2d.dagger_path2d")
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
     env_kwargs = {"image_size": cfg.image_size}
     expert_kwargs = {
         "formula": cfg.formula, "kp1": cfg.kp1, "kp2": cfg.kp2, "obstacle_clip": cfg.obstacle_clip, "d": cfg.d
@@ -48,4 +50,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError))
+    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError), PROG)

@@ -12,6 +12,8 @@ from common.replay import EpisodesConfig, play
 from path2d.expert import FORMULAS
 from path2d.task import TASK
 
+PROG = "python -m path2d.demo_expert"
+
 
 @dataclass
 class Config(EpisodesConfig):
@@ -22,7 +24,7 @@ class Config(EpisodesConfig):
 
 
 def main() -> None:
-    cfg = parse_config(Config, __doc__.splitlines()[0], prog="python -m path2d.demo_expert")
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
     expert_kwargs = {"formula": cfg.formula}
 
     def make_actor(env):
@@ -33,4 +35,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    guarded(main, (ValueError, OSError))
+    guarded(main, (ValueError, OSError), PROG)

@@ -49,3 +49,58 @@ def test_help_shows_every_flag_with_its_default():
                  "--models-dir", "--data-dir", "--device"):
         assert flag in out.stdout
     assert "(default: 0.9)" in out.stdout and "(default: models/path2d)" in out.stdout
+
+
+def _one_line_error(out, *fragments):
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
+    for fragment in fragments:
+        assert fragment in out.stderr, out.stderr
+
+
+def test_checkpoints_of_another_task_truncated_or_mismatched(tmp_path):
+    import torch
+
+    from common.checkpoint import save_checkpoint
+
+    pretrained = ROOT / "models" / "path2d" / "pretrained.pth"
+    ckpt = torch.load(pretrained, weights_only=True)
+    other = tmp_path / "franka.pth"
+    save_checkpoint(other, **{k: v for k, v in ckpt.items() if k != "format"} | {"task": "franka_pick"})
+    _one_line_error(_run("path2d.replay", str(other)), "franka.pth", "task 'franka_pick', expected 'path2d'")
+    cut = tmp_path / "cut.pth"
+    cut.write_bytes(pretrained.read_bytes()[:50_000])
+    _one_line_error(_run("path2d.replay", str(cut)), "cut.pth: not a readable checkpoint")
+    wrong = tmp_path / "wrong_size.pth"
+    save_checkpoint(wrong, **{k: v for k, v in ckpt.items() if k != "format"} | {"policy": {"image_size": 32}})
+    _one_line_error(_run("path2d.replay", str(wrong)), "wrong_size.pth: weights do not fit")
+
+
+def _tiny_run(tmp_path, *extra):
+    return _run("path2d.dagger_path2d", "--iterations", "1", "--steps-per-iter", "20", "--train-steps", "5",
+                "--val-episodes", "1", "--image-size", "32", "--no-progress", "--models-dir", str(tmp_path / "m"),
+                "--data-dir", str(tmp_path / "d"), *extra)
+
+
+def _snapshot(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def test_corrupt_or_crafted_shard_stops_a_resume_and_changes_nothing(tmp_path):
+    assert _tiny_run(tmp_path).returncode == 0
+    shard = tmp_path / "d" / "iter_001.pkl"
+    shard.write_bytes(shard.read_bytes()[:3000])
+    before = _snapshot(tmp_path / "m"), _snapshot(tmp_path / "d")
+    _one_line_error(_tiny_run(tmp_path, "--iterations", "2", "--resume"), "iter_001.pkl: corrupt dataset shard")
+    assert (_snapshot(tmp_path / "m"), _snapshot(tmp_path / "d")) == before
+
+    marker = tmp_path / "ran.txt"
+    crafted = (b"cbuiltins\nexec\n(V" + f"open({str(marker)!r}, 'w').write('x')".encode() + b"\ntR.")
+    shard.write_bytes(crafted)
+    _one_line_error(_tiny_run(tmp_path, "--iterations", "2", "--resume"), "iter_001.pkl: not a safe dataset shard")
+    assert not marker.exists()
+
+
+def test_resume_without_a_run_and_resume_with_overwrite(tmp_path):
+    _one_line_error(_tiny_run(tmp_path, "--resume"), "no run to resume")
+    _one_line_error(_tiny_run(tmp_path, "--resume", "--overwrite"), "--resume and --overwrite exclude each other")

@@ -1,0 +1,95 @@
+"""A training run killed with SIGKILL at any point loses at most the iteration in progress."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from common.checkpoint import load_checkpoint
+from common.dataset import load_shard
+
+ROOT = Path(__file__).resolve().parents[1]
+ITERATIONS = 4
+FLAGS = ["--iterations", str(ITERATIONS), "--steps-per-iter", "40", "--train-steps", "30", "--batch-size", "16",
+         "--val-episodes", "2", "--image-size", "32", "--no-progress", "--device", "cpu"]
+
+
+def _command(run_dir, *extra):
+    return [sys.executable, "-m", "path2d.dagger_path2d", *FLAGS, "--models-dir", str(run_dir / "models"),
+            "--data-dir", str(run_dir / "data"), *extra]
+
+
+def _env():
+    return {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
+
+
+def _run_to_end(run_dir, *extra):
+    out = subprocess.run(_command(run_dir, *extra), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return out
+
+
+def _kill_at(run_dir, marker):
+    """Start a run and SIGKILL it as soon as it logs `marker`."""
+    proc = subprocess.Popen(_command(run_dir, "--verbose"), cwd=ROOT, env=_env(), stderr=subprocess.PIPE,
+                            stdout=subprocess.DEVNULL, text=True)
+    for line in proc.stderr:
+        if line.strip() == marker:
+            proc.send_signal(signal.SIGKILL)
+            break
+    proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, f"the run ended before logging {marker!r}"
+
+
+def _every_file_loads(run_dir):
+    manifest = json.loads((run_dir / "models" / "run.json").read_text())
+    done = manifest["completed_iterations"]
+    for path in sorted((run_dir / "data").glob("iter_*.pkl")):
+        load_shard(path, "path2d", (1, 32, 32), 2)
+    for path in sorted((run_dir / "models").glob("*.pth")):
+        load_checkpoint(path, "path2d")
+    if done:
+        lines = (run_dir / "models" / "metrics.jsonl").read_text().splitlines()
+        assert [json.loads(line)["iteration"] for line in lines][:done] == list(range(1, done + 1))
+    return done
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("uninterrupted")
+    _run_to_end(run_dir)
+    return run_dir
+
+
+@pytest.mark.parametrize("iteration, phase", [(2, "collect"), (3, "train"), (2, "save"), (4, "evaluate")])
+def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted, iteration, phase):
+    _kill_at(tmp_path, f"iteration {iteration}: {phase}")
+    done = _every_file_loads(tmp_path)
+    assert done >= iteration - 1  # at most the iteration in progress is lost
+    out = _run_to_end(tmp_path, "--resume")
+    assert f"resuming after iteration {done}" in out.stdout
+    for i in range(1, ITERATIONS + 1):
+        name = f"iter_{i:03d}.pkl"
+        assert (tmp_path / "data" / name).read_bytes() == (uninterrupted / "data" / name).read_bytes(), name
+    final = load_checkpoint(tmp_path / "models" / f"model_{ITERATIONS}.pth", "path2d")["state_dict"]
+    reference = load_checkpoint(uninterrupted / "models" / f"model_{ITERATIONS}.pth", "path2d")["state_dict"]
+    assert all((final[k] == reference[k]).all() for k in reference)
+    assert json.loads((tmp_path / "models" / "run.json").read_text())["completed_iterations"] == ITERATIONS
+
+
+def test_resume_with_contradicting_settings_names_the_field(tmp_path, uninterrupted):
+    out = subprocess.run(_command(uninterrupted, "--resume", "--lr", "0.01"), cwd=ROOT, env=_env(),
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1
+    assert "--lr is 0.01 but the saved run used 0.0001" in out.stderr
+
+
+def test_starting_over_an_existing_run_is_refused_naming_resume_and_overwrite(uninterrupted):
+    before = (uninterrupted / "data" / "iter_001.pkl").read_bytes()
+    out = subprocess.run(_command(uninterrupted), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "--resume" in out.stderr and "--overwrite" in out.stderr
+    assert (uninterrupted / "data" / "iter_001.pkl").read_bytes() == before
