@@ -11,6 +11,8 @@ and collection episodes are drawn at or above COLLECTION_SEED, so the three neve
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import json
 import logging
 import sys
@@ -91,6 +93,19 @@ class DaggerConfig:
         beta_schedule(self.beta_schedule, self.beta_base, self.iterations)  # validates both
         if self.resume and self.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
+
+
+def _trim_heap() -> None:
+    """Hand the memory freed during an iteration back to the OS (glibc only; a no-op elsewhere).
+
+    glibc keeps freed heap memory for reuse, and the large short-lived buffers of an iteration
+    (checkpoints, validation batches) fragment it, so the process grew several times faster than
+    D. bench/path2d_memory.py prints peak RSS against dataset size.
+    """
+    name = ctypes.util.find_library("c")
+    libc = ctypes.CDLL(name) if name else None
+    if libc is not None and hasattr(libc, "malloc_trim"):
+        libc.malloc_trim(0)
 
 
 def collect(
@@ -299,6 +314,7 @@ def run_dagger(
         atomic_write_bytes(models_dir / METRICS_FILE, "".join(json.dumps(r) + "\n" for r in rows).encode())
         _write_manifest(models_dir, task, config, i, best_iteration)
         tqdm.write(format_row(row))
+        _trim_heap()
     env.close()
     if rows:
         plot_learning_curve(rows, models_dir / "learning_curve.png", title=f"DAgger on {task.name}")

@@ -136,16 +136,16 @@ class AggregatedDataset:
     image_shape: tuple[int, ...]
     action_dim: int
     nbytes: int = 0
-    _images: list[np.ndarray] = field(default_factory=list, repr=False)
-    _actions: list[np.ndarray] = field(default_factory=list, repr=False)
-    _cache: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    _images: np.ndarray | None = field(default=None, repr=False)
+    _actions: np.ndarray | None = field(default=None, repr=False)
+    _size: int = field(default=0, repr=False)
 
     def __post_init__(self) -> None:
         self.data_dir = Path(self.data_dir)
         self.image_shape = tuple(self.image_shape)
 
     def __len__(self) -> int:
-        return sum(len(a) for a in self._actions)
+        return self._size
 
     def aggregate(self, iteration: int, images: np.ndarray, actions: np.ndarray) -> None:
         """D <- D u D_i: write iteration `iteration`'s shard and add its samples."""
@@ -164,15 +164,22 @@ class AggregatedDataset:
             self._append(shard["images"], shard["actions"])
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """All samples as (images uint8 (N, C, H, W), actions float32 (N, action_dim))."""
-        if self._cache is None:
-            if not self._images:
-                empty = np.zeros((0, *self.image_shape), np.uint8)
-                return empty, np.zeros((0, self.action_dim), np.float32)
-            self._cache = (np.concatenate(self._images), np.concatenate(self._actions))
-        return self._cache
+        """All samples as (images uint8 (N, C, H, W), actions float32 (N, action_dim)): views, not copies."""
+        if self._images is None:
+            return np.zeros((0, *self.image_shape), np.uint8), np.zeros((0, self.action_dim), np.float32)
+        return self._images[: self._size], self._actions[: self._size]
 
     def _append(self, images: np.ndarray, actions: np.ndarray) -> None:
-        self._images.append(np.asarray(images, np.uint8))
-        self._actions.append(np.asarray(actions, np.float32))
-        self._cache = None
+        # Samples live in buffers that double when full: appending costs O(new samples) on
+        # average, and memory is not churned by concatenating all of D every iteration.
+        n, k = self._size, len(images)
+        if self._images is None or n + k > len(self._images):
+            capacity = max(2 * n, n + k, 1024)
+            grown_images = np.empty((capacity, *self.image_shape), np.uint8)
+            grown_actions = np.empty((capacity, self.action_dim), np.float32)
+            if n:
+                grown_images[:n], grown_actions[:n] = self._images[:n], self._actions[:n]
+            self._images, self._actions = grown_images, grown_actions
+        self._images[n : n + k] = images
+        self._actions[n : n + k] = actions
+        self._size = n + k

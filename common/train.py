@@ -17,7 +17,7 @@ def validation_mask(n: int) -> np.ndarray:
     return np.arange(n) % VALIDATION_EVERY == 0
 
 
-def mse(model: nn.Module, images: torch.Tensor, actions: torch.Tensor, batch_size: int = 512) -> float:
+def mse(model: nn.Module, images: torch.Tensor, actions: torch.Tensor, batch_size: int = 128) -> float:
     """Mean squared error of `model` on (images, actions), evaluated in batches without gradients."""
     if len(images) == 0:
         return float("nan")

@@ -1,0 +1,55 @@
+"""Peak memory of path2d DAgger runs of growing length, against the size of their dataset.
+
+    python -m bench.path2d_memory                       # 10, 25 and 50 iterations
+    python -m bench.path2d_memory --iterations 10 20
+
+Each run is a subprocess of `python -m path2d.dagger_path2d` with a small training budget (the
+dataset, not the network, is what grows), in a temporary folder. Memory should grow with the
+data and not faster: the last column, the growth of peak RSS over the growth of the dataset,
+stays near 1 or below (the dataset is held once in memory, plus one concatenated copy for
+training).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+
+def peak_rss_of_run(iterations: int, folder: Path) -> tuple[int, int, int]:
+    """Run one DAgger job; return (its peak RSS in bytes, dataset bytes, dataset samples)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    subprocess.run(
+        [sys.executable, "-m", "path2d.dagger_path2d", "--iterations", str(iterations), "--train-steps", "20",
+         "--val-episodes", "2", "--no-progress", "--device", "cpu", "--models-dir", str(folder / "models"),
+         "--data-dir", str(folder / "data")],
+        check=True, stdout=subprocess.DEVNULL,
+    )
+    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    if peak_kib <= before:
+        raise RuntimeError("run sizes must be given in increasing order (peak RSS is a running maximum)")
+    last = json.loads((folder / "models" / "metrics.jsonl").read_text().splitlines()[-1])
+    return peak_kib * 1024, last["dataset_bytes"], last["dataset_samples"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--iterations", type=int, nargs="+", default=[10, 25, 50], help="run lengths, increasing")
+    args = parser.parse_args()
+    print(f"{'iterations':>10} {'samples':>8} {'dataset MB':>11} {'peak RSS MB':>12} {'RSS growth / data growth':>25}")
+    first = None
+    for n in sorted(args.iterations):
+        with tempfile.TemporaryDirectory() as tmp:
+            rss, data, samples = peak_rss_of_run(n, Path(tmp))
+        ratio = "" if first is None else f"{(rss - first[0]) / (data - first[1]):.2f}"
+        first = first or (rss, data)
+        print(f"{n:>10} {samples:>8} {data / 1e6:>11.1f} {rss / 1e6:>12.1f} {ratio:>25}")
+
+
+if __name__ == "__main__":
+    main()
