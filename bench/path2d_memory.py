@@ -4,10 +4,9 @@
     python -m bench.path2d_memory --iterations 10 20
 
 Each run is a subprocess of `python -m path2d.dagger_path2d` with a small training budget (the
-dataset, not the network, is what grows), in a temporary folder. Memory should grow with the
-data and not faster: the last column, the growth of peak RSS over the growth of the dataset,
-stays near 1 or below (the dataset is held once in memory, plus one concatenated copy for
-training).
+dataset, not the network, is what grows), in a temporary folder. The last column is the
+growth of peak RSS since the first run over the growth of the dataset: 1 means memory grows
+exactly with the data (held once, in buffers that double when full).
 """
 
 from __future__ import annotations
