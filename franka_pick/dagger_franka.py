@@ -14,13 +14,17 @@ from common.dagger import DaggerConfig, run_dagger
 from common.dataset import DatasetError
 from franka_pick.task import TASK
 
+PROG = "python -m franka_pick.dagger_franka"
+
 
 @dataclass
 class Config(DaggerConfig):
     """DAgger on franka_pick."""
 
-    iterations: int = arg(10, "DAgger iterations N")
+    iterations: int = arg(24, "DAgger iterations N")
     steps_per_iter: int = arg(200, "environment steps T collected per iteration")
+    train_steps: int = arg(1200, "gradient steps per iteration, warm-starting from the previous policy")
+    val_episodes: int = arg(30, "validation episodes scored after every iteration")
     beta_base: float = arg(0.3, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
     models_dir: str = arg("models/franka_pick", "where model_N.pth, best.pth, metrics and the learning curve go")
     data_dir: str = arg("data/franka_pick", "where the aggregated dataset's shards go")
@@ -38,7 +42,7 @@ class Config(DaggerConfig):
 
 
 def main() -> None:
-    cfg = parse_config(Config, __doc__.splitlines()[0], prog="python -m franka_pick.dagger_franka")
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
     env_kwargs = {
         "image_size": cfg.image_size, "obj_range": cfg.obj_range, "distance_threshold": cfg.distance_threshold
     }
@@ -46,4 +50,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError))
+    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError), PROG)

@@ -11,6 +11,8 @@ from common.cli import arg, guarded, parse_config
 from common.replay import EpisodesConfig, play
 from franka_pick.task import TASK
 
+PROG = "python -m franka_pick.demo_expert"
+
 
 @dataclass
 class Config(EpisodesConfig):
@@ -20,7 +22,7 @@ class Config(EpisodesConfig):
 
 
 def main() -> None:
-    cfg = parse_config(Config, __doc__.splitlines()[0], prog="python -m franka_pick.demo_expert")
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
 
     def make_actor(env):
         expert = TASK.make_expert(env)
@@ -30,4 +32,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    guarded(main, (ValueError, OSError, RuntimeError))
+    guarded(main, (ValueError, OSError, RuntimeError), PROG)

@@ -31,6 +31,11 @@ from common.image import to_grayscale
 OBJECT_SIZE = 0.04
 DEFAULT_GOAL = (0.2, 0.0, OBJECT_SIZE / 2)
 ROBOT_BASE = (-0.6, 0.0, 0.0)
+MAX_EE_STEP = 0.05  # panda-gym's Panda: the arm target moves at most 0.05 m per unit of action
+# The end effector's aim is kept in this box (metres), which the camera sees: a student that
+# steers away cannot take the fingers out of the image, from where it could not find its way back.
+WORKSPACE_LOW = (-0.05, -0.22, 0.0)
+WORKSPACE_HIGH = (0.3, 0.22, 0.2)
 # Colours whose grays (common.image.to_grayscale, lit from the camera) keep the parts apart in the
 # observation: near-black fingers (about 33), the red goal (75), the green cube (110-125), the
 # arm, the white table (210); values read off rendered 64 x 64 observations.
@@ -45,9 +50,11 @@ HAND_LINKS = (8, 9, 10)  # panda_hand and both fingers (a link has the index of 
 class Camera:
     """A fixed pinhole camera, as PyBullet's computeViewMatrixFromYawPitchRoll takes it.
 
-    The default looks down at 45 degrees from the front right of the table, framed (by looking
-    at rendered frames) so that the cube at every corner of the start range, the goal and the
-    fingers over the whole reach stay in view, and enough of the arm shows its pose.
+    The default looks down at 55 degrees from beyond the goal (the +x side), back at the robot,
+    framed tightly (by looking at rendered frames) around the start range and the goal so that
+    the cube is about 4 pixels wide in a 64 x 64 image; from this side the cube stays visible
+    below the fingers while they grasp and carry it (from the old 45-degree front-right view,
+    0.75 m away, it was about 3 pixels wide and the hand hid it).
 
     Attributes:
         target: the point looked at (x, y, z).
@@ -58,11 +65,11 @@ class Camera:
         fov: vertical field of view, degrees.
     """
 
-    target: tuple[float, float, float] = (0.06, 0.02, 0.09)
-    distance: float = 0.75
-    yaw: float = 45.0
-    pitch: float = -45.0
-    fov: float = 50.0
+    target: tuple[float, float, float] = (0.08, 0.0, 0.09)
+    distance: float = 0.5
+    yaw: float = 90.0
+    pitch: float = -55.0
+    fov: float = 45.0
 
     def view_matrix(self) -> tuple[float, ...]:
         """The 4x4 view matrix, column-major as PyBullet wants it."""
@@ -238,7 +245,7 @@ class FrankaPickEnv(RobotTaskEnv):
     def __init__(
         self,
         image_size: int = 64,
-        max_steps: int = 100,
+        max_steps: int = 50,
         obj_range: float = 0.15,
         distance_threshold: float = 0.05,
         render_mode: str | None = None,
@@ -304,7 +311,7 @@ class FrankaPickEnv(RobotTaskEnv):
         return self._get_obs(), self._info()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Apply the end-effector action for one step (0.04 s).
+        """Apply the end-effector action for one step (0.04 s), its aim kept in the workspace box.
 
         Returns:
             (observation, reward, terminated, truncated, info): reward is panda-gym's sparse one,
@@ -313,6 +320,10 @@ class FrankaPickEnv(RobotTaskEnv):
         a = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {action!r}")
+        a = np.clip(a, self.action_space.low, self.action_space.high)
+        ee = self.robot.get_ee_position()
+        aim = np.clip(ee + MAX_EE_STEP * a[:3], WORKSPACE_LOW, WORKSPACE_HIGH)
+        a[:3] = (aim - ee) / MAX_EE_STEP
         self.robot.set_action(a)
         self.sim.step()
         self._steps += 1

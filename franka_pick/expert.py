@@ -24,9 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from franka_pick.env import OBJECT_SIZE
-
-MAX_EE_STEP = 0.05  # panda-gym's Panda: the arm target moves at most 0.05 m per unit of action
+from franka_pick.env import MAX_EE_STEP, OBJECT_SIZE
 
 
 class Phase(Enum):
