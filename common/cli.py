@@ -68,3 +68,8 @@ def guarded(main: Callable[[], None], errors: tuple[type[BaseException], ...], p
 def arg(default: Any, help: str, **metadata: Any) -> Any:
     """A Config field that becomes a command-line flag; metadata may set choices or positional=True."""
     return dataclasses.field(default=default, metadata={"help": help, **metadata})
+
+
+def new_default(parent: type, name: str, default: Any) -> Any:
+    """Field `name` of dataclass `parent`, with its help and choices, under a new default."""
+    return dataclasses.field(default=default, metadata=parent.__dataclass_fields__[name].metadata)

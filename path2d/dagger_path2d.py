@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from common.checkpoint import CheckpointError
-from common.cli import arg, guarded, parse_config
+from common.cli import arg, guarded, new_default, parse_config
 from common.dagger import DaggerConfig, run_dagger
 from common.dataset import DatasetError
 from path2d.expert import FORMULAS
@@ -22,9 +22,8 @@ PROG = "python -m path2d.dagger_path2d"
 class Config(DaggerConfig):
     """DAgger on path2d."""
 
-    beta_base: float = arg(0.9, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
-    models_dir: str = arg("models/path2d", "where model_N.pth, best.pth, metrics and the learning curve go")
-    data_dir: str = arg("data/path2d", "where the aggregated dataset's shards go")
+    models_dir: str = new_default(DaggerConfig, "models_dir", "models/path2d")
+    data_dir: str = new_default(DaggerConfig, "data_dir", "data/path2d")
     formula: str = arg("robust", "expert field: robust, or the report's formula as written", choices=FORMULAS)
     kp1: float = arg(1.0, "expert goal gain")
     kp2: float = arg(2.0, "expert obstacle gain")
