@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -93,6 +94,9 @@ class Path2DEnv(gym.Env):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         if image_size < 16:
             raise ValueError(f"image_size must be at least 16, got {image_size}")
+        display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+        if render_mode == "human" and sys.platform.startswith("linux") and not display:
+            raise RuntimeError("render_mode='human' opens a window, which needs a display; DISPLAY is not set")
         self.image_size = int(image_size)
         self.max_speed = float(max_speed)
         self.max_steps = int(max_steps)
@@ -200,7 +204,8 @@ class Path2DEnv(gym.Env):
         return pygame.surfarray.array3d(self._canvas).transpose(1, 0, 2)
 
     def _draw_canvas(self, size: int) -> None:
-        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+        if self.render_mode != "human":  # headless unless a window was asked for
+            os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
         os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
         import pygame
 

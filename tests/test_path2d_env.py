@@ -94,3 +94,10 @@ def test_bad_arguments_are_refused():
     env = Path2DEnv()
     with pytest.raises(ValueError, match="collides"):
         env.reset(options={"start": (10.0, 10.0)})
+
+
+def test_human_mode_without_a_display_is_a_clear_error(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RuntimeError, match="needs a display"):
+        Path2DEnv(render_mode="human")
