@@ -1,10 +1,10 @@
 """Peak memory of path2d DAgger runs of growing length, against the size of their dataset.
 
-    python -m bench.path2d_memory                       # 10, 25 and 50 iterations
-    python -m bench.path2d_memory --iterations 10 20
+    python -m bench.path2d_memory                       # 10, 25 and 50 iterations of 1000 steps
+    python -m bench.path2d_memory --iterations 10 20 --steps-per-iter 500
 
 Each run is a subprocess of `python -m path2d.dagger_path2d` with a small training budget (the
-dataset, not the network, is what grows), in a temporary folder. The last column is the
+dataset, not the network, is what grows), in a temporary folder, and reports its own peak RSS. The last column is the
 growth of peak RSS since the first run over the growth of the dataset: 1 means memory grows
 exactly with the data (held once, in buffers that double when full).
 """
@@ -13,38 +13,45 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+# Runs the training script in a child that reports its own peak RSS (KiB on Linux) when it ends.
+_CHILD = (
+    "import resource, runpy, sys\n"
+    "sys.argv = ['dagger_path2d', *sys.argv[1:]]\n"
+    "try:\n"
+    "    runpy.run_module('path2d.dagger_path2d', run_name='__main__')\n"
+    "finally:\n"
+    "    print('peak_kib', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n"
+)
 
-def peak_rss_of_run(iterations: int, folder: Path) -> tuple[int, int, int]:
+
+def peak_rss_of_run(iterations: int, steps: int, folder: Path) -> tuple[int, int, int]:
     """Run one DAgger job; return (its peak RSS in bytes, dataset bytes, dataset samples)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    subprocess.run(
-        [sys.executable, "-m", "path2d.dagger_path2d", "--iterations", str(iterations), "--train-steps", "20",
-         "--val-episodes", "2", "--no-progress", "--device", "cpu", "--models-dir", str(folder / "models"),
-         "--data-dir", str(folder / "data")],
-        check=True, stdout=subprocess.DEVNULL,
+    out = subprocess.run(
+        [sys.executable, "-c", _CHILD, "--iterations", str(iterations), "--steps-per-iter", str(steps),
+         "--train-steps", "20", "--val-episodes", "2", "--no-progress", "--device", "cpu",
+         "--models-dir", str(folder / "models"), "--data-dir", str(folder / "data")],
+        check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )
-    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    if peak_kib <= before:
-        raise RuntimeError("run sizes must be given in increasing order (peak RSS is a running maximum)")
+    peak_kib = int(out.stderr.split("peak_kib")[-1])
     last = json.loads((folder / "models" / "metrics.jsonl").read_text().splitlines()[-1])
     return peak_kib * 1024, last["dataset_bytes"], last["dataset_samples"]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--iterations", type=int, nargs="+", default=[10, 25, 50], help="run lengths, increasing")
+    parser.add_argument("--iterations", type=int, nargs="+", default=[10, 25, 50], help="run lengths")
+    parser.add_argument("--steps-per-iter", type=int, default=1000, help="samples added per iteration")
     args = parser.parse_args()
     print(f"{'iterations':>10} {'samples':>8} {'dataset MB':>11} {'peak RSS MB':>12} {'RSS growth / data growth':>25}")
     first = None
     for n in sorted(args.iterations):
         with tempfile.TemporaryDirectory() as tmp:
-            rss, data, samples = peak_rss_of_run(n, Path(tmp))
+            rss, data, samples = peak_rss_of_run(n, args.steps_per_iter, Path(tmp))
         ratio = "" if first is None else f"{(rss - first[0]) / (data - first[1]):.2f}"
         first = first or (rss, data)
         print(f"{n:>10} {samples:>8} {data / 1e6:>11.1f} {rss / 1e6:>12.1f} {ratio:>25}")

@@ -261,17 +261,14 @@ def run_dagger(
         t1 = time.perf_counter()
 
         log.debug("iteration %d: train", i)
-        all_images, all_labels = dataset.arrays()
         if cfg.retrain_epochs > 0:
             policy = task.make_policy(**policy_kwargs).to(device)
             optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
-            n_train = int((~validation_mask(len(all_images))).sum())
+            n_train = int((~validation_mask(len(dataset))).sum())
             steps = cfg.retrain_epochs * -(-n_train // cfg.batch_size)
         else:
             steps = cfg.train_steps
-        fit = train_policy(
-            policy, optimizer, all_images, all_labels, steps, cfg.batch_size, generator, device, cfg.progress
-        )
+        fit = train_policy(policy, optimizer, dataset, steps, cfg.batch_size, generator, device, cfg.progress)
         t2 = time.perf_counter()
 
         log.debug("iteration %d: evaluate", i)

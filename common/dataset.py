@@ -136,8 +136,9 @@ class AggregatedDataset:
     image_shape: tuple[int, ...]
     action_dim: int
     nbytes: int = 0
-    _images: np.ndarray | None = field(default=None, repr=False)
-    _actions: np.ndarray | None = field(default=None, repr=False)
+    _images: list[np.ndarray] = field(default_factory=list, repr=False)
+    _actions: list[np.ndarray] = field(default_factory=list, repr=False)
+    _starts: list[int] = field(default_factory=list, repr=False)
     _size: int = field(default=0, repr=False)
 
     def __post_init__(self) -> None:
@@ -163,23 +164,26 @@ class AggregatedDataset:
             self.nbytes += path.stat().st_size
             self._append(shard["images"], shard["actions"])
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """All samples as (images uint8 (N, C, H, W), actions float32 (N, action_dim)): views, not copies."""
-        if self._images is None:
-            return np.zeros((0, *self.image_shape), np.uint8), np.zeros((0, self.action_dim), np.float32)
-        return self._images[: self._size], self._actions[: self._size]
+    def gather(self, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Samples `indices` of D, in that order, as (images uint8, actions float32).
+
+        D is kept as one array per iteration and never concatenated, so it is held in memory
+        once however large it grows; a minibatch is copied out of the arrays it spans.
+        """
+        indices = np.asarray(indices, dtype=np.int64)
+        if len(indices) and (indices.min() < 0 or indices.max() >= self._size):
+            raise IndexError(f"sample index out of range for a dataset of {self._size}")
+        images = np.empty((len(indices), *self.image_shape), np.uint8)
+        actions = np.empty((len(indices), self.action_dim), np.float32)
+        chunk = np.searchsorted(self._starts, indices, side="right") - 1
+        for c in np.unique(chunk):
+            pick = chunk == c
+            offset = indices[pick] - self._starts[c]
+            images[pick], actions[pick] = self._images[c][offset], self._actions[c][offset]
+        return images, actions
 
     def _append(self, images: np.ndarray, actions: np.ndarray) -> None:
-        # Samples live in buffers that double when full: appending costs O(new samples) on
-        # average, and memory is not churned by concatenating all of D every iteration.
-        n, k = self._size, len(images)
-        if self._images is None or n + k > len(self._images):
-            capacity = max(2 * n, n + k, 1024)
-            grown_images = np.empty((capacity, *self.image_shape), np.uint8)
-            grown_actions = np.empty((capacity, self.action_dim), np.float32)
-            if n:
-                grown_images[:n], grown_actions[:n] = self._images[:n], self._actions[:n]
-            self._images, self._actions = grown_images, grown_actions
-        self._images[n : n + k] = images
-        self._actions[n : n + k] = actions
-        self._size = n + k
+        self._starts.append(self._size)
+        self._images.append(np.asarray(images, np.uint8))
+        self._actions.append(np.asarray(actions, np.float32))
+        self._size += len(images)

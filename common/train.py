@@ -9,6 +9,8 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from common.dataset import AggregatedDataset
+
 VALIDATION_EVERY = 10  # sample k of D is held out for validation when k % 10 == 0
 
 
@@ -17,24 +19,25 @@ def validation_mask(n: int) -> np.ndarray:
     return np.arange(n) % VALIDATION_EVERY == 0
 
 
-def mse(model: nn.Module, images: torch.Tensor, actions: torch.Tensor, batch_size: int = 128) -> float:
-    """Mean squared error of `model` on (images, actions), evaluated in batches without gradients."""
-    if len(images) == 0:
+def mse(model: nn.Module, dataset: AggregatedDataset, indices: np.ndarray, device: torch.device,
+        batch_size: int = 128) -> float:
+    """Mean squared error of `model` on samples `indices` of `dataset`, in batches, without gradients."""
+    if len(indices) == 0:
         return float("nan")
     model.eval()
     total = 0.0
     with torch.no_grad():
-        for start in range(0, len(images), batch_size):
-            pred = model(images[start : start + batch_size])
-            total += float(((pred - actions[start : start + batch_size]) ** 2).sum())
-    return total / (len(images) * actions.shape[1])
+        for start in range(0, len(indices), batch_size):
+            images, actions = dataset.gather(indices[start : start + batch_size])
+            pred = model(torch.from_numpy(images).to(device))
+            total += float(((pred - torch.from_numpy(actions).to(device)) ** 2).sum())
+    return total / (len(indices) * dataset.action_dim)
 
 
 def train_policy(
     model: nn.Module,
     optimizer: torch.optim.Optimizer,
-    images: np.ndarray,
-    actions: np.ndarray,
+    dataset: AggregatedDataset,
     steps: int,
     batch_size: int,
     generator: torch.Generator,
@@ -46,8 +49,7 @@ def train_policy(
     Args:
         model: the policy, trained in place.
         optimizer: its optimizer (kept across iterations for a warm start).
-        images: uint8 (N, C, H, W), all of D.
-        actions: float32 (N, action_dim), the expert's labels.
+        dataset: D: uint8 images and the expert's float32 labels.
         steps: number of gradient steps.
         batch_size: minibatch size.
         generator: source of the minibatch indices (seeded, for reproducible runs).
@@ -58,19 +60,16 @@ def train_policy(
         {"train_loss", "val_loss", "train_samples", "val_samples", "train_seconds"}.
     """
     start = time.perf_counter()
-    held_out = validation_mask(len(images))
-    x = torch.from_numpy(images).to(device)
-    y = torch.from_numpy(actions).to(device)
-    train_idx = torch.from_numpy(np.flatnonzero(~held_out)).to(device)
-    val_idx = torch.from_numpy(np.flatnonzero(held_out)).to(device)
+    held_out = validation_mask(len(dataset))
+    train_idx, val_idx = np.flatnonzero(~held_out), np.flatnonzero(held_out)
     if len(train_idx) == 0:
         raise ValueError("the dataset has no training samples")
     model.train()
     running = []
     for _ in tqdm(range(steps), desc="train", leave=False, disable=not progress):
         pick = torch.randint(len(train_idx), (min(batch_size, len(train_idx)),), generator=generator)
-        batch = train_idx[pick.to(device)]
-        loss = nn.functional.mse_loss(model(x[batch]), y[batch])
+        images, actions = dataset.gather(train_idx[pick.numpy()])
+        loss = nn.functional.mse_loss(model(torch.from_numpy(images).to(device)), torch.from_numpy(actions).to(device))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -79,7 +78,7 @@ def train_policy(
     tail = running[-max(1, len(running) // 4) :] if running else [float("nan")]
     return {
         "train_loss": float(np.mean(tail)),
-        "val_loss": mse(model, x[val_idx], y[val_idx]),
+        "val_loss": mse(model, dataset, val_idx, device),
         "train_samples": int(len(train_idx)),
         "val_samples": int(len(val_idx)),
         "train_seconds": time.perf_counter() - start,

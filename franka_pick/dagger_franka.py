@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from common.checkpoint import CheckpointError
-from common.cli import arg, guarded, parse_config
+from common.cli import arg, guarded, new_default, parse_config
 from common.dagger import DaggerConfig, run_dagger
 from common.dataset import DatasetError
 from franka_pick.task import TASK
@@ -21,13 +21,13 @@ PROG = "python -m franka_pick.dagger_franka"
 class Config(DaggerConfig):
     """DAgger on franka_pick."""
 
-    iterations: int = arg(24, "DAgger iterations N")
-    steps_per_iter: int = arg(200, "environment steps T collected per iteration")
-    train_steps: int = arg(1200, "gradient steps per iteration, warm-starting from the previous policy")
-    val_episodes: int = arg(30, "validation episodes scored after every iteration")
-    beta_base: float = arg(0.3, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
-    models_dir: str = arg("models/franka_pick", "where model_N.pth, best.pth, metrics and the learning curve go")
-    data_dir: str = arg("data/franka_pick", "where the aggregated dataset's shards go")
+    iterations: int = new_default(DaggerConfig, "iterations", 24)
+    steps_per_iter: int = new_default(DaggerConfig, "steps_per_iter", 200)
+    train_steps: int = new_default(DaggerConfig, "train_steps", 1200)
+    val_episodes: int = new_default(DaggerConfig, "val_episodes", 30)
+    beta_base: float = new_default(DaggerConfig, "beta_base", 0.3)
+    models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
+    data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")
     obj_range: float = arg(0.15, "the cube starts at 0 <= x <= range, -range <= y <= range (metres)")
     distance_threshold: float = arg(0.05, "e: success when the cube is this close to the goal (metres)")
 

@@ -21,7 +21,7 @@ def test_round_trip_concatenates_shards_in_order(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["iter_001.pkl", "iter_002.pkl"]
     fresh = AggregatedDataset(tmp_path, "path2d", SHAPE, 2)
     fresh.load()
-    images, actions = fresh.arrays()
+    images, actions = fresh.gather(np.arange(50))
     assert len(fresh) == 50 and fresh.nbytes == d.nbytes
     np.testing.assert_array_equal(images, np.concatenate([parts[0][0], parts[1][0]]))
     np.testing.assert_array_equal(actions, np.concatenate([parts[0][1], parts[1][1]]))
@@ -69,3 +69,18 @@ def test_shard_of_another_task_or_image_size_is_refused(tmp_path):
     save_shard(path, "path2d", 1, x, y)
     with pytest.raises(DatasetError, match="images of shape"):
         load_shard(path, "path2d", (1, 32, 32), 2)
+
+
+def test_gather_returns_samples_in_the_order_asked_across_shards(tmp_path):
+    d = AggregatedDataset(tmp_path, "path2d", SHAPE, 2)
+    parts = [_samples(7, 1), _samples(5, 2), _samples(9, 3)]
+    for i, (x, y) in enumerate(parts, start=1):
+        d.aggregate(i, x, y)
+    every_x = np.concatenate([p[0] for p in parts])
+    every_y = np.concatenate([p[1] for p in parts])
+    order = np.array([20, 0, 7, 6, 12, 11, 3, 7])
+    images, actions = d.gather(order)
+    np.testing.assert_array_equal(images, every_x[order])
+    np.testing.assert_array_equal(actions, every_y[order])
+    with pytest.raises(IndexError):
+        d.gather(np.array([21]))
