@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import json
 import logging
 import sys
@@ -102,10 +103,15 @@ def _trim_heap() -> None:
     (checkpoints, validation batches) fragment it, so the process grew several times faster than
     D. bench/path2d_memory.py prints peak RSS against dataset size.
     """
-    name = ctypes.util.find_library("c")
-    libc = ctypes.CDLL(name) if name else None
+    libc = _libc()
     if libc is not None and hasattr(libc, "malloc_trim"):
         libc.malloc_trim(0)
+
+
+@functools.cache
+def _libc() -> ctypes.CDLL | None:
+    name = ctypes.util.find_library("c")  # runs ldconfig: once per process
+    return ctypes.CDLL(name) if name else None
 
 
 def collect(
