@@ -26,8 +26,8 @@ def fail(message: str, prog: str | None = None) -> None:
 def parse_config(cls: type[C], description: str, argv: list[str] | None = None, prog: str | None = None) -> C:
     """Build `cls` from the command line: every field is a flag showing its help and default.
 
-    A field whose metadata has positional=True is a positional argument; "choices" restricts
-    its values. Bad values, including those that `cls.__post_init__` rejects with ValueError,
+    A field's type is its default's; a field whose metadata has positional=True is a positional
+    argument; "choices" restricts its values. Bad values, including those that `cls.__post_init__` rejects with ValueError,
     end the program with one line on stderr and exit code 2.
     """
     parser = _OneLineParser(
@@ -37,16 +37,14 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
         meta = f.metadata
         kwargs: dict[str, Any] = {"help": meta.get("help", "")}
         if meta.get("positional"):
-            parser.add_argument(f.name, type=type(f.default) if f.default is not None else str, **kwargs)
+            parser.add_argument(f.name, type=type(f.default), **kwargs)
             continue
         flag = "--" + f.name.replace("_", "-")
         if isinstance(f.default, bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, **kwargs)
         else:
-            kind = meta.get("type") or type(f.default)
-            if f.default is None:
-                kind = meta.get("type", str)
-            parser.add_argument(flag, type=kind, default=f.default, choices=meta.get("choices"), **kwargs)
+            choices = meta.get("choices")
+            parser.add_argument(flag, type=type(f.default), default=f.default, choices=choices, **kwargs)
     args = vars(parser.parse_args(argv))
     try:
         return cls(**args)
