@@ -27,8 +27,9 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
     """Build `cls` from the command line: every field is a flag showing its help and default.
 
     A field's type is its default's; a field whose metadata has positional=True is a positional
-    argument; "choices" restricts its values. Bad values, including those that `cls.__post_init__` rejects with ValueError,
-    end the program with one line on stderr and exit code 2.
+    argument; "choices" restricts its values. Bad values, including those that
+    `cls.__post_init__` rejects with ValueError, end the program with one line on stderr and
+    exit code 2.
     """
     parser = _OneLineParser(
         prog=prog, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
