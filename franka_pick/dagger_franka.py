@@ -1,6 +1,7 @@
 """Train a CNN to pick and place with the Franka from pixels with DAgger, taught by the FSM expert.
 
     python -m franka_pick.dagger_franka           # the report's settings: b = 0.3, T = 200, lr = 1e-4
+    python -m franka_pick.dagger_franka --task sort --models-dir models/franka_sort --data-dir data/franka_sort
     python -m franka_pick.dagger_franka --help    # every flag and its default
 """
 
@@ -12,6 +13,7 @@ from common.checkpoint import CheckpointError
 from common.cli import arg, guarded, new_default, parse_config
 from common.dagger import DaggerConfig, run_dagger
 from common.dataset import DatasetError
+from franka_pick.env import TASKS
 from franka_pick.task import TASK
 
 PROG = "python -m franka_pick.dagger_franka"
@@ -28,6 +30,7 @@ class Config(DaggerConfig):
     beta_base: float = new_default(DaggerConfig, "beta_base", 0.3)
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")
+    task: str = arg("pick", "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal", choices=TASKS)
     obj_range: float = arg(0.15, "the cube starts at 0 <= x <= range, -range <= y <= range (metres)")
     distance_threshold: float = arg(0.05, "e: success when the cube is this close to the goal (metres)")
 
@@ -35,6 +38,8 @@ class Config(DaggerConfig):
         super().__post_init__()
         if self.image_size < 16:
             raise ValueError(f"--image-size must be >= 16 for the CNN, got {self.image_size}")
+        if self.task not in TASKS:
+            raise ValueError(f"--task must be one of {', '.join(TASKS)}, got {self.task!r}")
         if not 0 <= self.obj_range <= 0.2:
             raise ValueError(f"--obj-range must be in [0, 0.2] metres, got {self.obj_range}")
         if self.distance_threshold <= 0:
@@ -44,7 +49,10 @@ class Config(DaggerConfig):
 def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
     env_kwargs = {
-        "image_size": cfg.image_size, "obj_range": cfg.obj_range, "distance_threshold": cfg.distance_threshold
+        "image_size": cfg.image_size,
+        "obj_range": cfg.obj_range,
+        "distance_threshold": cfg.distance_threshold,
+        "task": cfg.task,
     }
     run_dagger(TASK, cfg, env_kwargs, {}, {"image_size": cfg.image_size})
 

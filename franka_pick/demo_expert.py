@@ -1,6 +1,7 @@
 """Let the FSM expert drive franka_pick, with the same outputs as replay.
 
     python -m franka_pick.demo_expert --episodes 200 --seed 0 --json expert.json
+    python -m franka_pick.demo_expert --task sort --episodes 200 --seed 0
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from dataclasses import dataclass
 
 from common.cli import arg, guarded, parse_config
 from common.replay import EpisodesConfig, play
+from franka_pick.env import TASKS
 from franka_pick.task import TASK
 
 PROG = "python -m franka_pick.demo_expert"
@@ -19,6 +21,7 @@ class Config(EpisodesConfig):
     """Expert demonstrations."""
 
     image_size: int = arg(64, "side of the observation image, pixels")
+    task: str = arg("pick", "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal", choices=TASKS)
 
 
 def main() -> None:
@@ -28,7 +31,7 @@ def main() -> None:
         expert = TASK.make_expert(env)
         return lambda obs, info: expert(info)
 
-    play(TASK, {"image_size": cfg.image_size}, make_actor, cfg, label="FSM expert")
+    play(TASK, {"image_size": cfg.image_size, "task": cfg.task}, make_actor, cfg, label="FSM expert")
 
 
 if __name__ == "__main__":

@@ -30,6 +30,9 @@ from common.image import to_grayscale
 
 OBJECT_SIZE = 0.04
 DEFAULT_GOAL = (0.2, 0.0, OBJECT_SIZE / 2)
+TASKS = ("pick", "sort")
+# The sort task's goals by shape: cubes to the +y side, spheres to the -y side.
+SORT_GOALS = {"cube": (0.2, 0.07, OBJECT_SIZE / 2), "sphere": (0.2, -0.07, OBJECT_SIZE / 2)}
 ROBOT_BASE = (-0.6, 0.0, 0.0)
 MAX_EE_STEP = 0.05  # panda-gym's Panda: the arm target moves at most 0.05 m per unit of action
 # The end effector's aim is kept in this box (metres), which the camera sees: a student that
@@ -143,13 +146,18 @@ class LowPolyPanda(Panda):
 
 
 class PickTask(Task):
-    """A cube to bring onto a fixed goal on the table.
+    """An object to bring onto its goal on the table.
+
+    In "pick" the object is always the cube and its goal `goal`. In "sort" each episode draws a
+    cube or a sphere of the same colour and width, with a goal for each shape (SORT_GOALS), both
+    drawn: which one to carry it to can be told only from the object's shape.
 
     Args:
         sim: the simulation.
-        obj_range: the cube starts uniformly at 0 <= x <= obj_range, -obj_range <= y <= obj_range.
-        distance_threshold: success when the cube centre is closer than this to the goal.
-        goal: the goal position (x, y, z); z is the cube centre's height when it rests on the table.
+        obj_range: the object starts uniformly at 0 <= x <= obj_range, -obj_range <= y <= obj_range.
+        distance_threshold: success when the object's centre is closer than this to its goal.
+        goal: the pick task's goal (x, y, z); z is the object centre's height when it rests on the table.
+        task: "pick" or "sort".
     """
 
     def __init__(
@@ -158,60 +166,82 @@ class PickTask(Task):
         obj_range: float = 0.15,
         distance_threshold: float = 0.05,
         goal: tuple[float, float, float] = DEFAULT_GOAL,
+        task: str = "pick",
     ) -> None:
         super().__init__(sim)
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
         self.obj_range = float(obj_range)
         self.distance_threshold = float(distance_threshold)
-        self.goal = np.array(goal, dtype=np.float64)
+        self.goals = {"cube": tuple(goal)} if task == "pick" else dict(SORT_GOALS)
+        self.shape = "cube"
+        self.goal = np.array(self.goals[self.shape], dtype=np.float64)
         with self.sim.no_rendering():
             self.sim.create_plane(z_offset=-0.4)
             self.sim.create_table(length=1.1, width=0.7, height=0.4, x_offset=-0.3)
             # panda-gym's target is a ghost cube that the Tiny renderer draws as an opaque twin
             # of the object; a flat square as wide as the success region cannot be mistaken for it.
-            self.sim.create_box(
-                body_name="goal_marker",
-                half_extents=np.array([self.distance_threshold, self.distance_threshold, 0.001]),
-                mass=0.0,
-                ghost=True,
-                position=np.array([self.goal[0], self.goal[1], 0.001]),
-                rgba_color=np.array(GOAL_RGBA),
-            )
+            for shape, (x, y, _) in self.goals.items():
+                self.sim.create_box(
+                    body_name=f"goal_marker_{shape}",
+                    half_extents=np.array([self.distance_threshold, self.distance_threshold, 0.001]),
+                    mass=0.0,
+                    ghost=True,
+                    position=np.array([x, y, 0.001]),
+                    rgba_color=np.array(GOAL_RGBA),
+                )
         client = self.sim.physics_client
-        half_extents = np.full(3, OBJECT_SIZE / 2)
+        half = OBJECT_SIZE / 2
+        geometry = {
+            "cube": {"shapeType": p.GEOM_BOX, "halfExtents": np.full(3, half)},
+            "sphere": {"shapeType": p.GEOM_SPHERE, "radius": half},
+        }
         self._object_shapes = {
-            "baseVisualShapeIndex": client.createVisualShape(
-                p.GEOM_BOX, halfExtents=half_extents, rgbaColor=OBJECT_RGBA, specularColor=(0.0, 0.0, 0.0)
-            ),
-            "baseCollisionShapeIndex": client.createCollisionShape(p.GEOM_BOX, halfExtents=half_extents),
+            shape: {
+                "baseVisualShapeIndex": client.createVisualShape(
+                    rgbaColor=OBJECT_RGBA, specularColor=(0.0, 0.0, 0.0), **geometry[shape]
+                ),
+                "baseCollisionShapeIndex": client.createCollisionShape(**geometry[shape]),
+            }
+            for shape in self.goals
         }
 
-    def reset(self, object_xy: tuple[float, float] | None = None) -> None:
-        """Place the cube at rest, at `object_xy` or at a uniform draw from `self.np_random`."""
+    def reset(self, object_xy: tuple[float, float] | None = None, shape: str | None = None) -> None:
+        """Place the object at rest: its shape and start as given, or drawn from `self.np_random`."""
+        if shape is None:
+            shapes = sorted(self.goals)
+            shape = shapes[int(self.np_random.integers(len(shapes)))] if len(shapes) > 1 else shapes[0]
+        if shape not in self.goals:
+            raise ValueError(f"shape must be one of {', '.join(sorted(self.goals))}, got {shape!r}")
+        self.shape = shape
+        self.goal = np.array(self.goals[shape], dtype=np.float64)
         if object_xy is None:
             object_xy = self.np_random.uniform((0.0, -self.obj_range), (self.obj_range, self.obj_range))
         position = (float(object_xy[0]), float(object_xy[1]), OBJECT_SIZE / 2)
         # A new body rather than a moved one: PyBullet keeps the contact points of a body that
-        # stays in touch (the cube on the table) to warm start its solver, so a moved cube would
-        # carry a trace of the last episode into this one.
+        # stays in touch (the object on the table) to warm start its solver, so a moved object
+        # would carry a trace of the last episode into this one.
         client = self.sim.physics_client
         if "object" in self.sim._bodies_idx:
             client.removeBody(self.sim._bodies_idx["object"])
-        self.sim._bodies_idx["object"] = client.createMultiBody(
-            baseMass=1.0, basePosition=position, **self._object_shapes
-        )
+        body = client.createMultiBody(baseMass=1.0, basePosition=position, **self._object_shapes[shape])
+        if shape == "sphere":
+            # Without rolling friction a sphere nudged by a finger rolls on for ever.
+            client.changeDynamics(body, -1, rollingFriction=0.001, spinningFriction=0.001)
+        self.sim._bodies_idx["object"] = body
 
     def get_obs(self) -> np.ndarray:
-        """The cube's position."""
+        """The object's position."""
         return self.sim.get_base_position("object")
 
     def get_achieved_goal(self) -> np.ndarray:
-        """The cube's position."""
+        """The object's position."""
         return self.sim.get_base_position("object")
 
     def is_success(
         self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: dict[str, Any] | None = None
     ) -> np.ndarray:
-        """Whether the cube is within `distance_threshold` of the goal."""
+        """Whether the object is within `distance_threshold` of the goal."""
         d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
         return np.array(d < self.distance_threshold, dtype=bool)
 
@@ -238,6 +268,7 @@ class FrankaPickEnv(RobotTaskEnv):
             (the PyBullet GUI; needs a display).
         render_size: side of the frames render() returns.
         camera: the fixed camera of both the observation and render().
+        task: "pick" (the cube to the goal) or "sort" (a cube or a sphere, each to its own goal).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
@@ -251,6 +282,7 @@ class FrankaPickEnv(RobotTaskEnv):
         render_mode: str | None = None,
         render_size: int = 256,
         camera: Camera | None = None,
+        task: str = "pick",
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
@@ -267,7 +299,7 @@ class FrankaPickEnv(RobotTaskEnv):
         self.sim = PyBullet(render_mode="human" if render_mode == "human" else "rgb_array", renderer="Tiny")
         self.render_mode = render_mode
         self.robot = LowPolyPanda(self.sim, block_gripper=False, base_position=np.array(ROBOT_BASE), control_type="ee")
-        self.task = PickTask(self.sim, obj_range=obj_range, distance_threshold=distance_threshold)
+        self.task = PickTask(self.sim, obj_range=obj_range, distance_threshold=distance_threshold, task=task)
         self.compute_reward = self.task.compute_reward
         self._saved_goal: dict[int, np.ndarray] = {}
         self._view = self.camera.view_matrix()
@@ -295,7 +327,8 @@ class FrankaPickEnv(RobotTaskEnv):
 
         Args:
             seed: seeds the cube's start draw.
-            options: {"object_xy": (x, y)} places the cube instead of drawing its start.
+            options: {"object_xy": (x, y)} places the object instead of drawing its start;
+                {"shape": "cube" | "sphere"} chooses the sort task's object.
 
         Returns:
             (observation, info).
@@ -306,7 +339,7 @@ class FrankaPickEnv(RobotTaskEnv):
         self.task.np_random = self.np_random
         with self.sim.no_rendering():
             self.robot.reset()
-            self.task.reset((options or {}).get("object_xy"))
+            self.task.reset((options or {}).get("object_xy"), (options or {}).get("shape"))
         self._steps = 0
         return self._get_obs(), self._info()
 
@@ -345,6 +378,7 @@ class FrankaPickEnv(RobotTaskEnv):
             "goal": goal,
             "distance": distance,
             "grasp": self._grasped(),
+            "shape": self.task.shape,
             "success": distance < self.task.distance_threshold,
         }
 

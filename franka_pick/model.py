@@ -11,4 +11,4 @@ def build_policy(image_size: int = 64) -> ImagePolicy:
     Args:
         image_size: side of the observation image.
     """
-    return ImagePolicy(in_channels=1, image_size=image_size, action_dim=4, action_scale=1.0)
+    return ImagePolicy(in_channels=1, image_size=image_size, action_dim=4, action_scale=1.0, batch_norm=True)

@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import franka_pick  # noqa: F401  (registers FrankaPick-v0)
-from franka_pick.env import OBJECT_SIZE, FrankaPickEnv
+from franka_pick.env import OBJECT_SIZE, SORT_GOALS, FrankaPickEnv
 from franka_pick.expert import FSMExpert
 
 CORNERS = ((0.0, -0.15), (0.0, 0.15), (0.15, -0.15), (0.15, 0.15))
@@ -119,7 +119,7 @@ def test_goal_marker_looks_different_from_the_cube_and_does_not_collide(env):
     row, col = (int(v) for v in project(env, info["goal"] - (0.0, 0.0, OBJECT_SIZE / 2)))
     goal = obs[0, row - 1 : row + 2, col - 1 : col + 2].astype(int)
     assert abs(np.median(cube) - np.median(goal)) > 25
-    marker = env.sim._bodies_idx["goal_marker"]
+    marker = env.sim._bodies_idx["goal_marker_cube"]
     assert env.sim.physics_client.getCollisionShapeData(marker, -1) == ()
 
 
@@ -164,3 +164,47 @@ def test_expert_succeeds_on_seeded_episodes(env):
         _, info = run_expert(env, seed=seed, steps=env.max_steps)
         assert info["success"], f"seed {seed}"
         assert info["distance"] < env.distance_threshold
+
+
+@pytest.fixture(scope="module")
+def sort_env() -> Iterator[FrankaPickEnv]:
+    e = FrankaPickEnv(task="sort")
+    yield e
+    e.close()
+
+
+def test_sort_draws_both_shapes_each_with_its_goal_and_shows_both_goals(sort_env):
+    shapes = []
+    for seed in range(40):
+        _, info = sort_env.reset(seed=seed)
+        shapes.append(info["shape"])
+        np.testing.assert_allclose(info["goal"], SORT_GOALS[info["shape"]])
+    assert 10 <= shapes.count("sphere") <= 30 and shapes.count("cube") + shapes.count("sphere") == 40
+    assert {"goal_marker_cube", "goal_marker_sphere"} <= set(sort_env.sim._bodies_idx)
+    _, again = sort_env.reset(seed=7)
+    assert again["shape"] == shapes[7]
+
+
+def test_sort_shapes_look_different_at_the_same_place(sort_env):
+    xy = (0.08, 0.05)
+    cube, info = sort_env.reset(seed=0, options={"object_xy": xy, "shape": "cube"})
+    sphere, _ = sort_env.reset(seed=0, options={"object_xy": xy, "shape": "sphere"})
+    row, col = (int(v) for v in project(sort_env, info["object"]))
+    window = (slice(None), slice(row - 4, row + 5), slice(col - 4, col + 5))
+    assert np.abs(cube[window].astype(int) - sphere[window]).sum() > 200
+    np.testing.assert_array_equal(np.delete(cube[0], np.s_[row - 4 : row + 5], axis=0),
+                                  np.delete(sphere[0], np.s_[row - 4 : row + 5], axis=0))
+    with pytest.raises(ValueError, match="shape"):
+        sort_env.reset(seed=0, options={"shape": "cone"})
+
+
+def test_expert_sorts_both_shapes(sort_env):
+    expert = FSMExpert()
+    for shape in ("cube", "sphere"):
+        obs, info = sort_env.reset(seed=3, options={"shape": shape})
+        for _ in range(sort_env.max_steps):
+            obs, _, terminated, truncated, info = sort_env.step(expert(info))
+            if terminated or truncated:
+                break
+        assert info["success"] and info["shape"] == shape, shape
+        assert np.linalg.norm(info["object"] - np.array(SORT_GOALS[shape])) < sort_env.distance_threshold
