@@ -13,7 +13,7 @@ from common.checkpoint import CheckpointError
 from common.cli import arg, guarded, new_default, parse_config
 from common.dagger import DaggerConfig, run_dagger
 from common.dataset import DatasetError
-from franka_pick.env import TASKS
+from franka_pick.env import GOAL_MODES, TASKS
 from franka_pick.task import TASK
 
 PROG = "python -m franka_pick.dagger_franka"
@@ -31,6 +31,8 @@ class Config(DaggerConfig):
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")
     task: str = arg("pick", "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal", choices=TASKS)
+    goal: str = arg("fixed", "fixed: the goal at (0.2, 0); random: a new goal on the table each episode (pick only)",
+                    choices=GOAL_MODES)
     obj_range: float = arg(0.15, "the cube starts at 0 <= x <= range, -range <= y <= range (metres)")
     distance_threshold: float = arg(0.05, "e: success when the cube is this close to the goal (metres)")
 
@@ -40,6 +42,8 @@ class Config(DaggerConfig):
             raise ValueError(f"--image-size must be >= 16 for the CNN, got {self.image_size}")
         if self.task not in TASKS:
             raise ValueError(f"--task must be one of {', '.join(TASKS)}, got {self.task!r}")
+        if self.goal == "random" and self.task != "pick":
+            raise ValueError("--goal random is for --task pick only")
         if not 0 <= self.obj_range <= 0.2:
             raise ValueError(f"--obj-range must be in [0, 0.2] metres, got {self.obj_range}")
         if self.distance_threshold <= 0:
@@ -53,6 +57,7 @@ def main() -> None:
         "obj_range": cfg.obj_range,
         "distance_threshold": cfg.distance_threshold,
         "task": cfg.task,
+        "goal": cfg.goal,
     }
     run_dagger(TASK, cfg, env_kwargs, {}, {"image_size": cfg.image_size})
 

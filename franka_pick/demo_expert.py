@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from common.cli import arg, guarded, parse_config
 from common.replay import EpisodesConfig, play
-from franka_pick.env import TASKS
+from franka_pick.env import GOAL_MODES, TASKS
 from franka_pick.task import TASK
 
 PROG = "python -m franka_pick.demo_expert"
@@ -22,6 +22,8 @@ class Config(EpisodesConfig):
 
     image_size: int = arg(64, "side of the observation image, pixels")
     task: str = arg("pick", "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal", choices=TASKS)
+    goal: str = arg("fixed", "fixed: the goal at (0.2, 0); random: a new goal on the table each episode (pick only)",
+                    choices=GOAL_MODES)
 
 
 def main() -> None:
@@ -31,7 +33,7 @@ def main() -> None:
         expert = TASK.make_expert(env)
         return lambda obs, info: expert(info)
 
-    play(TASK, {"image_size": cfg.image_size, "task": cfg.task}, make_actor, cfg, label="FSM expert")
+    play(TASK, {"image_size": cfg.image_size, "task": cfg.task, "goal": cfg.goal}, make_actor, cfg, label="FSM expert")
 
 
 if __name__ == "__main__":

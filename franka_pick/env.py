@@ -31,6 +31,11 @@ from common.image import to_grayscale
 OBJECT_SIZE = 0.04
 DEFAULT_GOAL = (0.2, 0.0, OBJECT_SIZE / 2)
 TASKS = ("pick", "sort")
+GOAL_MODES = ("fixed", "random")
+# Where a random goal's centre is drawn (x, y ranges, metres): its square stays on the table and in
+# view, and a start closer than MIN_START_TO_GOAL is drawn again, so no episode begins solved.
+RANDOM_GOAL_LOW, RANDOM_GOAL_HIGH = (0.0, -0.15), (0.2, 0.15)
+MIN_START_TO_GOAL = 0.1
 # The sort task's goals by shape: cubes to the +y side, spheres to the -y side.
 SORT_GOALS = {"cube": (0.2, 0.07, OBJECT_SIZE / 2), "sphere": (0.2, -0.07, OBJECT_SIZE / 2)}
 ROBOT_BASE = (-0.6, 0.0, 0.0)
@@ -158,6 +163,7 @@ class PickTask(Task):
         distance_threshold: success when the object's centre is closer than this to its goal.
         goal: the pick task's goal (x, y, z); z is the object centre's height when it rests on the table.
         task: "pick" or "sort".
+        goal_mode: "fixed", or "random": the pick task's goal is drawn on the table every episode.
     """
 
     def __init__(
@@ -167,10 +173,16 @@ class PickTask(Task):
         distance_threshold: float = 0.05,
         goal: tuple[float, float, float] = DEFAULT_GOAL,
         task: str = "pick",
+        goal_mode: str = "fixed",
     ) -> None:
         super().__init__(sim)
         if task not in TASKS:
             raise ValueError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
+        if goal_mode not in GOAL_MODES:
+            raise ValueError(f"goal must be one of {', '.join(GOAL_MODES)}, got {goal_mode!r}")
+        if goal_mode == "random" and task != "pick":
+            raise ValueError("a random goal is for the pick task only")
+        self.random_goal = goal_mode == "random"
         self.obj_range = float(obj_range)
         self.distance_threshold = float(distance_threshold)
         self.goals = {"cube": tuple(goal)} if task == "pick" else dict(SORT_GOALS)
@@ -215,8 +227,12 @@ class PickTask(Task):
             raise ValueError(f"shape must be one of {', '.join(sorted(self.goals))}, got {shape!r}")
         self.shape = shape
         self.goal = np.array(self.goals[shape], dtype=np.float64)
+        if self.random_goal:
+            self.goal[:2] = self.np_random.uniform(RANDOM_GOAL_LOW, RANDOM_GOAL_HIGH)
+            marker = np.array([self.goal[0], self.goal[1], 0.001])
+            self.sim.set_base_pose("goal_marker_cube", marker, np.array([0.0, 0.0, 0.0, 1.0]))
         if object_xy is None:
-            object_xy = self.np_random.uniform((0.0, -self.obj_range), (self.obj_range, self.obj_range))
+            object_xy = self._draw_start()
         position = (float(object_xy[0]), float(object_xy[1]), OBJECT_SIZE / 2)
         # A new body rather than a moved one: PyBullet keeps the contact points of a body that
         # stays in touch (the object on the table) to warm start its solver, so a moved object
@@ -229,6 +245,13 @@ class PickTask(Task):
             # Without rolling friction a sphere nudged by a finger rolls on for ever.
             client.changeDynamics(body, -1, rollingFriction=0.001, spinningFriction=0.001)
         self.sim._bodies_idx["object"] = body
+
+    def _draw_start(self) -> np.ndarray:
+        """A uniform start in the range; with a random goal, at least MIN_START_TO_GOAL from it."""
+        while True:
+            xy = self.np_random.uniform((0.0, -self.obj_range), (self.obj_range, self.obj_range))
+            if not self.random_goal or np.linalg.norm(xy - self.goal[:2]) >= MIN_START_TO_GOAL:
+                return xy
 
     def get_obs(self) -> np.ndarray:
         """The object's position."""
@@ -269,6 +292,7 @@ class FrankaPickEnv(RobotTaskEnv):
         render_size: side of the frames render() returns.
         camera: the fixed camera of both the observation and render().
         task: "pick" (the cube to the goal) or "sort" (a cube or a sphere, each to its own goal).
+        goal: "fixed" (DEFAULT_GOAL), or "random": the pick task's goal square is drawn anew each episode.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
@@ -283,6 +307,7 @@ class FrankaPickEnv(RobotTaskEnv):
         render_size: int = 256,
         camera: Camera | None = None,
         task: str = "pick",
+        goal: str = "fixed",
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
@@ -299,7 +324,9 @@ class FrankaPickEnv(RobotTaskEnv):
         self.sim = PyBullet(render_mode="human" if render_mode == "human" else "rgb_array", renderer="Tiny")
         self.render_mode = render_mode
         self.robot = LowPolyPanda(self.sim, block_gripper=False, base_position=np.array(ROBOT_BASE), control_type="ee")
-        self.task = PickTask(self.sim, obj_range=obj_range, distance_threshold=distance_threshold, task=task)
+        self.task = PickTask(
+            self.sim, obj_range=obj_range, distance_threshold=distance_threshold, task=task, goal_mode=goal
+        )
         self.compute_reward = self.task.compute_reward
         self._saved_goal: dict[int, np.ndarray] = {}
         self._view = self.camera.view_matrix()

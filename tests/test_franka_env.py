@@ -208,3 +208,30 @@ def test_expert_sorts_both_shapes(sort_env):
                 break
         assert info["success"] and info["shape"] == shape, shape
         assert np.linalg.norm(info["object"] - np.array(SORT_GOALS[shape])) < sort_env.distance_threshold
+
+
+def test_random_goal_moves_the_marker_keeps_starts_away_and_is_reproducible():
+    env = FrankaPickEnv(goal="random")
+    goals = []
+    for seed in range(30):
+        obs, info = env.reset(seed=seed)
+        goals.append(info["goal"][:2])
+        assert np.linalg.norm(info["object"][:2] - info["goal"][:2]) >= 0.1
+        marker = env.sim.get_base_position("goal_marker_cube")
+        np.testing.assert_allclose(marker[:2], info["goal"][:2], atol=1e-6)
+        row, col = (int(v) for v in project(env, info["goal"] - (0.0, 0.0, OBJECT_SIZE / 2)))
+        assert abs(int(obs[0, row, col]) - 75) < 20, "the goal square does not show where it is"
+    goals = np.array(goals)
+    assert np.ptp(goals[:, 0]) > 0.1 and np.ptp(goals[:, 1]) > 0.2
+    _, again = env.reset(seed=4)
+    np.testing.assert_array_equal(again["goal"][:2], goals[4])
+    expert = FSMExpert()
+    _, info = env.reset(seed=2)
+    for _ in range(env.max_steps):
+        _, _, terminated, truncated, info = env.step(expert(info))
+        if terminated or truncated:
+            break
+    assert info["success"]
+    env.close()
+    with pytest.raises(ValueError, match="pick"):
+        FrankaPickEnv(task="sort", goal="random")
