@@ -19,6 +19,9 @@ import panda_gym  # noqa: F401  (registers PandaPickAndPlace-v3)
 
 from franka_pick.env import FrankaPickEnv
 
+STOCK = "stock panda-gym PandaPickAndPlace-v3"
+OURS = "ours FrankaPick-v0"
+
 
 def steps_per_second(env: gym.Env, steps: int, render: bool, seed: int = 0) -> float:
     """Time `steps` random steps of `env`.
@@ -44,6 +47,33 @@ def steps_per_second(env: gym.Env, steps: int, render: bool, seed: int = 0) -> f
     return steps / (time.perf_counter() - start)
 
 
+def compare(steps: int, rounds: int, image_size: int = 64) -> dict[str, list[float]]:
+    """Steps/s of the stock env and of ours in alternating rounds.
+
+    Args:
+        steps: timed steps per env and round.
+        rounds: number of rounds.
+        image_size: side of the square image, pixels.
+
+    Returns:
+        STOCK and OURS -> one rate per round.
+    """
+    n = image_size
+    stock = gym.make("PandaPickAndPlace-v3", render_mode="rgb_array", renderer="Tiny", render_width=n, render_height=n)
+    ours = FrankaPickEnv(image_size=n)
+    # name -> (env, whether step needs a render() call to produce the image)
+    runs = {STOCK: (stock, True), OURS: (ours, False)}
+    for env, render in runs.values():  # warm up: the first renders load meshes
+        steps_per_second(env, 10, render)
+    rates: dict[str, list[float]] = {name: [] for name in runs}
+    for _ in range(rounds):
+        for name, (env, render) in runs.items():
+            rates[name].append(steps_per_second(env, steps, render))
+    for env, _ in runs.values():
+        env.close()
+    return rates
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300, help="timed steps per env and round")
@@ -51,24 +81,12 @@ def main() -> None:
     parser.add_argument("--image-size", type=int, default=64, help="side of the square image, pixels")
     args = parser.parse_args()
     n = args.image_size
-    stock = gym.make("PandaPickAndPlace-v3", render_mode="rgb_array", renderer="Tiny", render_width=n, render_height=n)
-    ours = FrankaPickEnv(image_size=n)
-    # name -> (env, whether step needs a render() call to produce the image)
-    runs = {"stock panda-gym PandaPickAndPlace-v3": (stock, True), "ours FrankaPick-v0": (ours, False)}
-    for env, render in runs.values():  # warm up: the first renders load meshes
-        steps_per_second(env, 10, render)
-    rates: dict[str, list[float]] = {name: [] for name in runs}
-    for _ in range(args.rounds):
-        for name, (env, render) in runs.items():
-            rates[name].append(steps_per_second(env, args.steps, render))
+    rates = compare(args.steps, args.rounds, n)
     print(f"{n}x{n} image every step, {args.steps} random steps x {args.rounds} rounds, steps/s:")
     medians = {name: statistics.median(values) for name, values in rates.items()}
     for name, values in rates.items():
         print(f"  {name:<38} median {medians[name]:7.1f}   rounds {', '.join(f'{v:.1f}' for v in values)}")
-    stock_rate, ours_rate = medians.values()
-    print(f"  speed-up {ours_rate / stock_rate:.1f}x")
-    for env, _ in runs.values():
-        env.close()
+    print(f"  speed-up {medians[OURS] / medians[STOCK]:.1f}x")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ import json
 import logging
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +65,7 @@ class DaggerConfig:
     retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
     explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")
     batch_size: int = arg(64, "minibatch size")
+    augment_shift: int = arg(0, "translate each training image by up to this many pixels (0: off)")
     val_episodes: int = arg(50, "validation episodes scored after every iteration")
     image_size: int = arg(64, "side of the square observation image, pixels")
     seed: int = arg(0, "seed of collection, initialisation and minibatches")
@@ -80,7 +81,7 @@ class DaggerConfig:
         for name in ("iterations", "steps_per_iter", "batch_size", "val_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        for name in ("train_steps", "retrain_epochs", "explore_noise"):
+        for name in ("train_steps", "retrain_epochs", "explore_noise", "augment_shift"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         if self.retrain_epochs == 0 and self.train_steps == 0:
@@ -94,6 +95,14 @@ class DaggerConfig:
         beta_schedule(self.beta_schedule, self.beta_base, self.iterations)  # validates both
         if self.resume and self.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
+
+    def task_kwargs(self) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+        """The keyword arguments of task.make_env, task.make_expert and task.make_policy.
+
+        They are stored in every checkpoint, so that replay rebuilds the same env and policy;
+        each task's Config adds its own settings.
+        """
+        return {"image_size": self.image_size}, {}, {"image_size": self.image_size}
 
 
 def _trim_heap() -> None:
@@ -179,10 +188,14 @@ def _check_resumable(cfg: DaggerConfig, models_dir: Path) -> dict[str, Any]:
         raise ResumeError(f"{path}: no run to resume (start one without --resume)") from None
     except (OSError, ValueError, KeyError, TypeError):
         raise ResumeError(f"{path}: unreadable run manifest") from None
+    # A setting added after the run was saved is taken at its default, the value the run had.
+    defaults = {f.name: f.default for f in fields(cfg)}
     for name, value in asdict(cfg).items():
-        if name not in RESUME_MAY_CHANGE and saved.get(name) != value:
+        if name not in RESUME_MAY_CHANGE and saved.get(name, defaults[name]) != value:
             flag = "--" + name.replace("_", "-")
-            raise ResumeError(f"cannot resume: {flag} is {value!r} but the saved run used {saved.get(name)!r}")
+            raise ResumeError(
+                f"cannot resume: {flag} is {value!r} but the saved run used {saved.get(name, defaults[name])!r}"
+            )
     if cfg.beta_schedule == "linear" and saved.get("iterations") != cfg.iterations:
         raise ResumeError("cannot resume: a linear beta schedule depends on --iterations, which differs")
     if done > cfg.iterations:
@@ -200,25 +213,17 @@ def _score(row: dict[str, Any]) -> tuple[float, float]:
     return row["val_success_rate"], -row["val_mean_final_error"]
 
 
-def run_dagger(
-    task: Task,
-    cfg: DaggerConfig,
-    env_kwargs: dict[str, Any],
-    expert_kwargs: dict[str, Any],
-    policy_kwargs: dict[str, Any],
-) -> list[dict[str, Any]]:
+def run_dagger(task: Task, cfg: DaggerConfig) -> list[dict[str, Any]]:
     """Run DAgger and return one metrics row per iteration.
 
     Args:
         task: the task's builders.
-        cfg: run settings.
-        env_kwargs: for task.make_env; stored in each checkpoint.
-        expert_kwargs: for task.make_expert; stored in each checkpoint.
-        policy_kwargs: for task.make_policy; stored in each checkpoint.
+        cfg: run settings; cfg.task_kwargs() builds the env, the expert and the policy.
     """
     if cfg.verbose:
         logging.basicConfig(stream=sys.stderr, level=logging.DEBUG, format="%(message)s")
     device = resolve_device(cfg.device)
+    env_kwargs, expert_kwargs, policy_kwargs = cfg.task_kwargs()
     models_dir, data_dir = Path(cfg.models_dir), Path(cfg.data_dir)
     config = asdict(cfg)
     manifest = _check_resumable(cfg, models_dir) if cfg.resume else None
@@ -274,7 +279,9 @@ def run_dagger(
             steps = cfg.retrain_epochs * -(-n_train // cfg.batch_size)
         else:
             steps = cfg.train_steps
-        fit = train_policy(policy, optimizer, dataset, steps, cfg.batch_size, generator, device, cfg.progress)
+        fit = train_policy(
+            policy, optimizer, dataset, steps, cfg.batch_size, generator, device, cfg.progress, cfg.augment_shift
+        )
         t2 = time.perf_counter()
 
         log.debug("iteration %d: evaluate", i)

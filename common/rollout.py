@@ -19,7 +19,12 @@ Actor = Callable[[np.ndarray, dict[str, Any]], np.ndarray]
 
 @dataclass
 class Episode:
-    """What one episode did."""
+    """What one episode did.
+
+    Attributes:
+        ever: for each boolean info key asked for, whether it was true at any step (reset included).
+        at_end: for the same keys, their value at the last step.
+    """
 
     seed: int
     success: bool
@@ -28,6 +33,8 @@ class Episode:
     outcome: str
     series: list[dict[str, float]] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
+    ever: dict[str, bool] = field(default_factory=dict)
+    at_end: dict[str, bool] = field(default_factory=dict)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -51,7 +58,9 @@ def policy_actor(policy: nn.Module, device: torch.device) -> Actor:
     return act
 
 
-def run_episode(env: gym.Env, task: Task, act: Actor, seed: int, record: bool = False) -> Episode:
+def run_episode(
+    env: gym.Env, task: Task, act: Actor, seed: int, record: bool = False, flags: Sequence[str] = ()
+) -> Episode:
     """Run one episode from `env.reset(seed=seed)` until it terminates or is truncated.
 
     Args:
@@ -60,26 +69,33 @@ def run_episode(env: gym.Env, task: Task, act: Actor, seed: int, record: bool = 
         act: the actor.
         seed: reset seed.
         record: keep the error series and, for an env with render_mode="rgb_array", the frames.
+        flags: boolean info keys (such as "grasp") to track in Episode.ever and Episode.at_end.
     """
     obs, info = env.reset(seed=seed)
     series = [task.error_series(info)] if record else []
     frames = [env.render()] if record and env.render_mode == "rgb_array" else []
+    ever = {key: bool(info[key]) for key in flags}
     length = 0
     while True:
         obs, _, terminated, truncated, info = env.step(act(obs, info))
         length += 1
+        for key in flags:
+            ever[key] |= bool(info[key])
         if record:
             series.append(task.error_series(info))
             if env.render_mode == "rgb_array":
                 frames.append(env.render())
         if terminated or truncated:
             outcome = "success" if info["success"] else "collision" if info.get("collision") else "timeout"
-            return Episode(seed, bool(info["success"]), float(task.final_error(info)), length, outcome, series, frames)
+            error, at_end = float(task.final_error(info)), {key: bool(info[key]) for key in flags}
+            return Episode(seed, bool(info["success"]), error, length, outcome, series, frames, ever, at_end)
 
 
-def evaluate(env: gym.Env, task: Task, act: Actor, seeds: Sequence[int], record: bool = False) -> list[Episode]:
-    """Run one episode per seed."""
-    return [run_episode(env, task, act, int(s), record) for s in seeds]
+def evaluate(
+    env: gym.Env, task: Task, act: Actor, seeds: Sequence[int], record: bool = False, flags: Sequence[str] = ()
+) -> list[Episode]:
+    """Run one episode per seed (see run_episode)."""
+    return [run_episode(env, task, act, int(s), record, flags) for s in seeds]
 
 
 def summarize(episodes: Sequence[Episode]) -> dict[str, float]:

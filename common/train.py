@@ -34,6 +34,29 @@ def mse(model: nn.Module, dataset: AggregatedDataset, indices: np.ndarray, devic
     return total / (len(indices) * dataset.action_dim)
 
 
+def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
+    """Translate each image by its own random offset of up to `pad` pixels, edges repeated.
+
+    The expert's action depends on where things are relative to each other, which a shift of the
+    whole image keeps, so the policy cannot learn it from absolute pixel positions alone: with a
+    few dozen distinct starts per run it otherwise memorises them.
+
+    Args:
+        images: (B, C, H, W) uint8 or float.
+        pad: largest shift, pixels, in each direction.
+        generator: source of the offsets.
+
+    Returns:
+        (B, C, H, W) float32 images with the same pixel values, shifted.
+    """
+    n, c, h, w = images.shape
+    padded = nn.functional.pad(images.float(), (pad, pad, pad, pad), mode="replicate")
+    dx, dy = torch.randint(0, 2 * pad + 1, (2, n), generator=generator)
+    rows = (dy[:, None] + torch.arange(h))[:, None, :, None]
+    cols = (dx[:, None] + torch.arange(w))[:, None, None, :]
+    return padded[torch.arange(n)[:, None, None, None], torch.arange(c)[None, :, None, None], rows, cols]
+
+
 def train_policy(
     model: nn.Module,
     optimizer: torch.optim.Optimizer,
@@ -43,6 +66,7 @@ def train_policy(
     generator: torch.Generator,
     device: torch.device,
     progress: bool = True,
+    shift: int = 0,
 ) -> dict[str, float]:
     """Take `steps` Adam steps on random minibatches of D's training split.
 
@@ -55,6 +79,7 @@ def train_policy(
         generator: source of the minibatch indices (seeded, for reproducible runs).
         device: where to train.
         progress: show a progress bar.
+        shift: if > 0, each training image is translated by up to this many pixels (random_shift).
 
     Returns:
         {"train_loss", "val_loss", "train_samples", "val_samples", "train_seconds"}.
@@ -69,7 +94,10 @@ def train_policy(
     for _ in tqdm(range(steps), desc="train", leave=False, disable=not progress):
         pick = torch.randint(len(train_idx), (min(batch_size, len(train_idx)),), generator=generator)
         images, actions = dataset.gather(train_idx[pick.numpy()])
-        loss = nn.functional.mse_loss(model(torch.from_numpy(images).to(device)), torch.from_numpy(actions).to(device))
+        x = torch.from_numpy(images)
+        if shift > 0:
+            x = random_shift(x, shift, generator)
+        loss = nn.functional.mse_loss(model(x.to(device)), torch.from_numpy(actions).to(device))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from common.checkpoint import CheckpointError
 from common.cli import arg, guarded, new_default, parse_config
@@ -49,17 +50,15 @@ class Config(DaggerConfig):
         if self.distance_threshold <= 0:
             raise ValueError(f"--distance-threshold must be positive, got {self.distance_threshold}")
 
+    def task_kwargs(self) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+        """The env's image size, start range, success radius, task and goal; the CNN's image size."""
+        env = {"image_size": self.image_size, "obj_range": self.obj_range,
+               "distance_threshold": self.distance_threshold, "task": self.task, "goal": self.goal}
+        return env, {}, {"image_size": self.image_size}
+
 
 def main() -> None:
-    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
-    env_kwargs = {
-        "image_size": cfg.image_size,
-        "obj_range": cfg.obj_range,
-        "distance_threshold": cfg.distance_threshold,
-        "task": cfg.task,
-        "goal": cfg.goal,
-    }
-    run_dagger(TASK, cfg, env_kwargs, {}, {"image_size": cfg.image_size})
+    run_dagger(TASK, parse_config(Config, __doc__.splitlines()[0], prog=PROG))
 
 
 if __name__ == "__main__":

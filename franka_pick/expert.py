@@ -60,8 +60,8 @@ class FSMExpert:
     distance_threshold: float = 0.05
     hover_height: float = 0.06
     carry_height: float = 0.08
-    align_tolerance: float = 0.01
-    height_tolerance: float = 0.01
+    align_tolerance: float = 0.02
+    height_tolerance: float = 0.015
     descent_slope: float = 3.0
     open_width: float = 0.06
     max_speed: float = 1.0

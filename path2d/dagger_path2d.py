@@ -1,17 +1,20 @@
 """Train a CNN to drive the 2D robot from pixels with DAgger, taught by the potential-field expert.
 
-    python -m path2d.dagger_path2d                # the report's settings: b = 0.9, T = 100, lr = 1e-4
-    python -m path2d.dagger_path2d --help         # every flag and its default
+    python -m path2d.dagger_path2d                  # the report's settings: b = 0.9, T = 100, lr = 1e-4
+    python -m path2d.dagger_path2d --layout random  # new squares and goal every episode
+    python -m path2d.dagger_path2d --help           # every flag and its default
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from common.checkpoint import CheckpointError
 from common.cli import arg, guarded, new_default, parse_config
 from common.dagger import DaggerConfig, run_dagger
 from common.dataset import DatasetError
+from path2d.env import LAYOUTS
 from path2d.expert import FORMULAS
 from path2d.task import TASK
 
@@ -29,6 +32,9 @@ class Config(DaggerConfig):
     kp2: float = arg(2.0, "expert obstacle gain")
     obstacle_clip: float = arg(150.0, "expert clip of the summed obstacle term")
     d: float = arg(20.0, "expert obstacle influence distance, world pixels")
+    layout: str = arg("fixed", "world: the report's fixed layout, or random squares and goal each episode",
+                      choices=LAYOUTS)
+    batch_norm: bool = arg(False, "batch normalisation in the CNN (helps it learn many different worlds)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -37,15 +43,16 @@ class Config(DaggerConfig):
         if self.d <= 0 or self.obstacle_clip <= 0:
             raise ValueError("--d and --obstacle-clip must be positive")
 
+    def task_kwargs(self) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+        """The env's image size and layout; the expert's field; the CNN's size and normalisation."""
+        env = {"image_size": self.image_size, "layout": self.layout}
+        expert = {"formula": self.formula, "kp1": self.kp1, "kp2": self.kp2, "obstacle_clip": self.obstacle_clip,
+                  "d": self.d}
+        return env, expert, {"image_size": self.image_size, "batch_norm": self.batch_norm}
+
 
 def main() -> None:
-    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
-    env_kwargs = {"image_size": cfg.image_size}
-    expert_kwargs = {
-        "formula": cfg.formula, "kp1": cfg.kp1, "kp2": cfg.kp2, "obstacle_clip": cfg.obstacle_clip, "d": cfg.d
-    }
-    policy_kwargs = {"image_size": cfg.image_size}
-    run_dagger(TASK, cfg, env_kwargs, expert_kwargs, policy_kwargs)
+    run_dagger(TASK, parse_config(Config, __doc__.splitlines()[0], prog=PROG))
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 Units: positions are in world pixels, (0, 0) at the top-left corner, y pointing down, the arena
 `WORLD_SIZE` wide. One step is one time unit, so an action is a velocity in world pixels per
 step; it is clipped to `max_speed`. The policy sees only the rendered grayscale image; the true
-state travels in `info` for the expert.
+state, the layout included, travels in `info` for the expert.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from common.image import to_grayscale
+from path2d.geodesic import GRID_CELL, geodesic_field
 
 # A 200-pixel world keeps the report's distances meaningful: an obstacle (30) is 1.5 times the
 # influence distance d = 20, and the success tolerance (10) is half the goal circle's radius.
@@ -28,6 +29,13 @@ BORDER = 8.0
 DEFAULT_OBSTACLES = ((18.0, 18.0, 30.0, 30.0), (74.0, 66.0, 30.0, 30.0), (100.0, 140.0, 30.0, 30.0))
 DEFAULT_GOAL = (162.0, 80.0)
 GOAL_RADIUS = 20.0
+LAYOUTS = ("fixed", "random")
+# A random layout: 1 to 4 squares, each 16 to 36 wide (the fixed squares are 30), anywhere inside
+# the border, and a goal whose circle keeps one step (4) clear of every surface, so that in the
+# image it never merges with a square.
+RANDOM_OBSTACLE_COUNT = (1, 4)
+RANDOM_OBSTACLE_SIZE = (16.0, 36.0)
+GOAL_CLEARANCE = 4.0
 
 WHITE = (255, 255, 255)
 BLUE = (0, 0, 255)
@@ -73,7 +81,9 @@ class Path2DEnv(gym.Env):
         start_clearance: starts keep this gap between the robot's edge and every wall and
             obstacle (default: one step at top speed), so no episode begins already touching.
         render_mode: None, "rgb_array" or "human".
-        layout: obstacles and goal; the report's fixed layout by default.
+        layout: "fixed" (the report's layout in every episode) or "random" (squares and goal drawn
+            at every reset, redrawn until a path leads from the start to the goal); `self.layout`
+            is the current one.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
@@ -88,12 +98,14 @@ class Path2DEnv(gym.Env):
         min_start_distance: float = 30.0,
         start_clearance: float = 4.0,
         render_mode: str | None = None,
-        layout: Layout | None = None,
+        layout: str = "fixed",
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         if image_size < 16:
             raise ValueError(f"image_size must be at least 16, got {image_size}")
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
         display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
         if render_mode == "human" and sys.platform.startswith("linux") and not display:
             raise RuntimeError("render_mode='human' opens a window, which needs a display; DISPLAY is not set")
@@ -105,13 +117,15 @@ class Path2DEnv(gym.Env):
         self.min_start_distance = float(min_start_distance)
         self.start_clearance = float(start_clearance)
         self.render_mode = render_mode
-        self.layout = layout or Layout()
+        self.layout_kind = layout
+        self.layout = Layout()
         self.observation_space = gym.spaces.Box(0, 255, (1, self.image_size, self.image_size), np.uint8)
         self.action_space = gym.spaces.Box(-self.max_speed, self.max_speed, (2,), np.float32)
         self._goal = np.array(self.layout.goal, dtype=np.float64)
         self._robot = np.zeros(2)
         self._heading = 0.0
         self._steps = 0
+        self._redraws = 0
         self._canvas = None
         self._window = None
         self._clock = None
@@ -122,19 +136,28 @@ class Path2DEnv(gym.Env):
         """Start a new episode.
 
         Args:
-            seed: seeds the start position draw.
-            options: {"start": (x, y)} places the robot instead of drawing a start.
+            seed: seeds the draws of the layout (when random) and the start.
+            options: {"start": (x, y)} places the robot instead of drawing a start; it must not
+                touch the world (in a random layout, the world drawn).
 
         Returns:
-            (observation, info).
+            (observation, info); info["layout_redraws"] counts the random worlds discarded.
         """
         super().reset(seed=seed)
-        if options and "start" in options:
-            self._robot = np.asarray(options["start"], dtype=np.float64).copy()
-            if self.collides(self._robot):
-                raise ValueError(f"start {tuple(self._robot)} collides with the world")
-        else:
-            self._robot = self._sample_start()
+        self._redraws = 0
+        while True:
+            if self.layout_kind == "random":
+                self._draw_layout()
+            if options and "start" in options:
+                self._robot = np.asarray(options["start"], dtype=np.float64).copy()
+                if self.collides(self._robot):
+                    raise ValueError(f"start {tuple(self._robot)} collides with the world")
+            else:
+                self._robot = self._sample_start()
+            # Every start of the fixed layout has a path; random squares may wall a start off.
+            if self.layout_kind == "fixed" or self._reaches_goal(self._robot):
+                break
+            self._redraws += 1
         self._heading = float(self.np_random.uniform(-math.pi, math.pi))
         self._steps = 0
         return self._observation(), self._info()
@@ -176,6 +199,10 @@ class Path2DEnv(gym.Env):
         reach = self.robot_radius + margin
         return any(np.linalg.norm(p - closest_point(r, p)) < reach for r in self.layout.solids())
 
+    def _reaches_goal(self, p: np.ndarray) -> bool:
+        """Whether a robot at p has a collision-free path to the goal, on the geodesic grid."""
+        return geodesic_field(self.layout, self.robot_radius, GRID_CELL).reaches(p)
+
     def _sample_start(self) -> np.ndarray:
         lo = self.layout.border + self.robot_radius
         hi = self.layout.world_size - lo
@@ -184,11 +211,29 @@ class Path2DEnv(gym.Env):
             if not self.collides(p, self.start_clearance) and np.linalg.norm(p - self._goal) >= self.min_start_distance:
                 return p
 
+    def _draw_layout(self) -> None:
+        """Draw squares and a goal until the goal circle keeps clear of every surface."""
+        low, high = RANDOM_OBSTACLE_SIZE
+        reach = GOAL_RADIUS + GOAL_CLEARANCE
+        while True:
+            n = int(self.np_random.integers(RANDOM_OBSTACLE_COUNT[0], RANDOM_OBSTACLE_COUNT[1] + 1))
+            sizes = self.np_random.uniform(low, high, size=n)
+            corners = self.np_random.uniform(BORDER, WORLD_SIZE - BORDER - sizes[:, None], size=(n, 2))
+            obstacles = tuple((x, y, s, s) for (x, y), s in zip(corners.tolist(), sizes.tolist(), strict=True))
+            goal = self.np_random.uniform(BORDER + reach, WORLD_SIZE - BORDER - reach, size=2)
+            if all(np.linalg.norm(goal - closest_point(rect, goal)) >= reach for rect in obstacles):
+                break
+            self._redraws += 1
+        self.layout = Layout(obstacles, tuple(goal.tolist()))
+        self._goal = np.array(self.layout.goal, dtype=np.float64)
+
     def _info(self, collision: bool = False, success: bool = False) -> dict[str, Any]:
         return {
             "robot": self._robot.copy(),
             "goal": self._goal.copy(),
             "obstacles": np.array(self.layout.obstacles, dtype=np.float64).reshape(-1, 4),
+            "layout": self.layout,
+            "layout_redraws": self._redraws,
             "distance": self.distance_to_goal(),
             "collision": collision,
             "success": success,

@@ -11,7 +11,7 @@ from path2d.model import build_policy
 
 
 def make_expert(env: Path2DEnv, **kwargs: Any) -> APFExpert:
-    """The APF expert for `env`'s layout, speed and robot size."""
+    """The APF expert for `env`'s speed and robot size; it reads the layout off each state's info."""
     return APFExpert(env.layout, max_speed=env.max_speed, robot_radius=env.robot_radius, **kwargs)
 
 

@@ -59,7 +59,7 @@ def _tiny_config(tmp_path, **overrides):
 
 
 def _run(cfg):
-    return run_dagger(TASK, cfg, {"image_size": cfg.image_size}, {"formula": "robust"}, {"image_size": cfg.image_size})
+    return run_dagger(TASK, cfg)
 
 
 def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
@@ -74,7 +74,8 @@ def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
     assert lines[0]["beta"] == 1.0 and lines[1]["beta"] == pytest.approx(0.9)
     assert lines[1]["dataset_samples"] == 80
     ckpt = load_checkpoint(models / "model_2.pth", "path2d")
-    assert ckpt["iteration"] == 2 and ckpt["config"]["iterations"] == 2 and ckpt["env"] == {"image_size": 32}
+    assert ckpt["iteration"] == 2 and ckpt["config"]["iterations"] == 2
+    assert ckpt["env"] == {"image_size": 32, "layout": "fixed"}
     policy = TASK.make_policy(**ckpt["policy"])
     policy.load_state_dict(ckpt["state_dict"])
     assert policy(torch.zeros(1, 1, 32, 32, dtype=torch.uint8)).shape == (1, 2)

@@ -9,8 +9,9 @@ from franka_pick.task import TASK
 def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path):
     cfg = Config(iterations=2, steps_per_iter=30, train_steps=5, batch_size=8, val_episodes=1, image_size=32,
                  models_dir=str(tmp_path / "m"), data_dir=str(tmp_path / "d"), progress=False, device="cpu")
-    env_kwargs = {"image_size": 32, "obj_range": cfg.obj_range, "distance_threshold": cfg.distance_threshold}
-    rows = run_dagger(TASK, cfg, env_kwargs, {}, {"image_size": 32})
+    env_kwargs = {"image_size": 32, "obj_range": cfg.obj_range, "distance_threshold": cfg.distance_threshold,
+                  "task": "pick", "goal": "fixed"}
+    rows = run_dagger(TASK, cfg)
     assert [r["iteration"] for r in rows] == [1, 2] and rows[1]["beta"] == 0.3
     for name in ("model_1.pth", "model_2.pth", "best.pth", "metrics.jsonl", "run.json"):
         assert (tmp_path / "m" / name).is_file()

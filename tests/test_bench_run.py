@@ -1,0 +1,116 @@
+import json
+from dataclasses import asdict
+
+import pytest
+
+from bench import run
+from common.rollout import Episode
+from franka_pick.dagger_franka import Config as FrankaConfig
+from path2d.dagger_path2d import Config as Path2DConfig
+
+
+def _settings(cfg):
+    return {k: v for k, v in asdict(cfg).items() if k not in run.NOT_SETTINGS}
+
+
+@pytest.mark.parametrize(("name", "config"), [("path2d", Path2DConfig), ("franka_pick", FrankaConfig)])
+def test_runs_start_from_the_task_scripts_defaults(name, config):
+    base = run.base_config(run.TASKS[name], run.Config())
+    assert _settings(base) == _settings(config())
+    quick = run.base_config(run.TASKS[name], run.Config(quick=True))
+    assert quick.iterations == run.QUICK_TRAINING["iterations"] and quick.lr == config().lr
+
+
+def test_training_configs_hand_their_settings_to_env_expert_and_policy():
+    env, expert, policy = Path2DConfig(layout="random", batch_norm=True).task_kwargs()
+    assert env == {"image_size": 64, "layout": "random"} and policy == {"image_size": 64, "batch_norm": True}
+    assert expert == {"formula": "robust", "kp1": 1.0, "kp2": 2.0, "obstacle_clip": 150.0, "d": 20.0}
+    env, expert, _ = FrankaConfig(task="sort").task_kwargs()
+    assert env == {"image_size": 64, "obj_range": 0.15, "distance_threshold": 0.05, "task": "sort", "goal": "fixed"}
+    assert expert == {}
+
+
+def _episode(success, ever, at_end):
+    return Episode(0, success, 0.0, 10, "success" if success else "timeout", ever={"grasp": ever},
+                   at_end={"grasp": at_end})
+
+
+def test_early_release_is_a_failed_episode_that_let_go_of_a_grasped_cube():
+    assert run.early_release(_episode(False, True, False))
+    assert not run.early_release(_episode(False, True, True))  # still held when the time ran out
+    assert not run.early_release(_episode(True, True, False))  # released on the goal
+    assert not run.early_release(_episode(False, False, False))  # never grasped
+    stats = run.describe([_episode(False, True, False), _episode(True, True, False), _episode(False, False, False)])
+    assert (stats["successes"], stats["grasps"], stats["early_releases"], stats["mean_time_to_goal"]) == (1, 2, 1, 10)
+
+
+def test_dagger_versus_bc_is_inside_the_noise_unless_it_exceeds_both_spreads():
+    bc = run.across_seeds([{"success_rate": r, "successes": 0, "episodes": 10, "mean_final_error": 0.0}
+                           for r in (0.5, 0.6, 0.7)])
+    close = run.across_seeds([{**s, "success_rate": s["success_rate"] + 0.1} for s in bc["seeds"]])
+    far = run.across_seeds([{**s, "success_rate": s["success_rate"] + 0.3} for s in bc["seeds"]])
+    assert run.versus(close, bc)["inside_noise"] is True
+    assert run.versus(far, bc)["inside_noise"] is False and run.versus(far, bc)["seed_spread"] == pytest.approx(0.2)
+    one = run.across_seeds(bc["seeds"][:1])
+    assert run.versus(one, one)["inside_noise"] is None
+
+
+def _check_rate(r):
+    assert 0 <= r["successes"] <= r["episodes"] and r["success_rate"] == r["successes"] / r["episodes"]
+    low, high = r["wilson95"]
+    assert 0.0 <= low <= r["success_rate"] <= high <= 1.0 and low < high
+
+
+def _quick(tmp_path):
+    run.main(["--quick", "--tasks", "path2d", "--out", str(tmp_path / "out"), "--work-dir", str(tmp_path / "work")])
+    return json.loads((tmp_path / "out" / "results.json").read_text())
+
+
+def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_path, capsys):
+    results = _quick(tmp_path)
+    assert set(results) == {"date", "command", "machine", "config", "tasks"}
+    assert results["command"] == f"python -m bench.run --quick --tasks path2d --out {tmp_path / 'out'} " \
+                                 f"--work-dir {tmp_path / 'work'}"
+    assert results["machine"]["cpu_count"] >= 1 and results["config"]["test_episodes"] == 6
+    t = results["tasks"]["path2d"]
+    assert set(t) == {"training_config", "test_seeds", "methods", "dagger_vs_bc", "curves", "beta_sweep", "costs",
+                      "figures"}
+    assert t["test_seeds"] == [0, 5]
+    methods = t["methods"]
+    _check_rate(methods["expert"])
+    assert methods["expert"]["successes"] == 6  # the APF expert reaches the goal from every test start
+    prefixes = {"bc": "constant1-", "dagger_blend": "exponential0.9-blend-", "dagger_switch": "exponential0.9-switch-"}
+    for method, prefix in prefixes.items():
+        assert [s["seed"] for s in methods[method]["seeds"]] == [0, 1]
+        for s in methods[method]["seeds"]:
+            _check_rate(s)
+            assert s["run"].startswith(prefix) and s["wall_seconds"] > 0
+        assert 0.0 <= methods[method]["success_rate_mean"] <= 1.0
+        assert methods[method]["pooled_episodes"] == 12
+    assert set(t["dagger_vs_bc"]) == {"dagger_blend", "dagger_switch"}
+    assert all(isinstance(v["inside_noise"], bool) for v in t["dagger_vs_bc"].values())
+    for method in run.CURVE_METHODS:
+        rows = t["curves"][method]
+        assert [r["iteration"] for r in rows] == [1, 2] and [r["expert_labels"] for r in rows] == [30, 60]
+        for r in rows:
+            _check_rate(r)
+            assert r["mse_expert_states"] > 0 and r["mse_own_states"] > 0
+    assert [s["beta_base"] for s in t["beta_sweep"]] == list(run.SWEEP_BASES)
+    costs = t["costs"]
+    assert [r["dataset_samples"] for r in costs["train_seconds_retrain"]] == [30, 60]
+    assert 0 < costs["bytes_per_sample"] < costs["report_bytes_per_sample"] == 2 * 32 * 32 * 3
+    expected = {f"path2d_{n}.png" for n in ("labels", "beta_sweep", "covariate_shift", "train_cost", "visits")}
+    assert set(t["figures"]) == expected
+    for name in expected:
+        assert (tmp_path / "out" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    printed = capsys.readouterr().out
+    assert "dagger_blend - bc" in printed and "expert         6/6" in printed
+    # 3 methods x 2 seeds, the sweep's other 4 b (b = 0.9 is DAgger blend's seed 0), the retrain run.
+    assert printed.count("path2d: training") == 11
+
+    # A second run trains nothing and, evaluating the same weights on the same seeds, finds the same numbers.
+    weights = {p: p.stat().st_mtime_ns for p in (tmp_path / "work").rglob("*.pth")}
+    again = _quick(tmp_path)
+    assert "path2d: training" not in capsys.readouterr().out
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "work").rglob("*.pth")} == weights
+    assert again["tasks"]["path2d"]["methods"] == methods and again["tasks"]["path2d"]["curves"] == t["curves"]
