@@ -47,16 +47,28 @@ class ReplayConfig(EpisodesConfig):
 
     model: str = arg("", "checkpoint file (model_N.pth, best.pth, pretrained.pth)", positional=True)
 
+    def env_overrides(self) -> dict[str, Any]:
+        """Env settings to use instead of the checkpoint's (a task's replay adds flags for them)."""
+        return {}
 
-def replay_main(task: Task, description: str, prog: str) -> None:
-    """The whole replay script: parse a ReplayConfig, load the checkpoint, play its episodes."""
+
+def replay_main(task: Task, description: str, prog: str, config: type[ReplayConfig] = ReplayConfig) -> None:
+    """The whole replay script: parse a ReplayConfig, load the checkpoint, play its episodes.
+
+    Args:
+        task: the task.
+        description: the script's --help line.
+        prog: the script's name in messages.
+        config: ReplayConfig or a task's subclass with flags for cfg.env_overrides().
+    """
 
     def main() -> None:
-        cfg = parse_config(ReplayConfig, description, prog=prog)
+        cfg = parse_config(config, description, prog=prog)
         policy, ckpt = load_policy(cfg.model, task)
         device = resolve_device(cfg.device)
         policy.to(device)
-        play(task, ckpt["env"], lambda env: policy_actor(policy, device), cfg, label=cfg.model)
+        env_kwargs = {**ckpt["env"], **cfg.env_overrides()}
+        play(task, env_kwargs, lambda env: policy_actor(policy, device), cfg, label=cfg.model)
 
     guarded(main, (CheckpointError, ValueError, OSError, RuntimeError), prog)
 

@@ -1,6 +1,7 @@
 """Train a CNN to pick and place with the Franka from pixels with DAgger, taught by the FSM expert.
 
-    python -m franka_pick.dagger_franka           # the report's settings: b = 0.3, T = 200, lr = 1e-4
+    python -m franka_pick.dagger_franka                   # b = 0.9, T = 200, lr = 1e-4, e = 0.05
+    python -m franka_pick.dagger_franka --beta-base 0.3   # the report's b, which learns far less here
     python -m franka_pick.dagger_franka --task sort --models-dir models/franka_sort --data-dir data/franka_sort
     python -m franka_pick.dagger_franka --help    # every flag and its default
 """
@@ -24,11 +25,11 @@ PROG = "python -m franka_pick.dagger_franka"
 class Config(DaggerConfig):
     """DAgger on franka_pick."""
 
-    iterations: int = new_default(DaggerConfig, "iterations", 24)
+    iterations: int = new_default(DaggerConfig, "iterations", 20)
     steps_per_iter: int = new_default(DaggerConfig, "steps_per_iter", 200)
-    train_steps: int = new_default(DaggerConfig, "train_steps", 1200)
+    train_steps: int = new_default(DaggerConfig, "train_steps", 600)
+    augment_shift: int = new_default(DaggerConfig, "augment_shift", 2)
     val_episodes: int = new_default(DaggerConfig, "val_episodes", 30)
-    beta_base: float = new_default(DaggerConfig, "beta_base", 0.3)
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")
     task: str = arg("pick", "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal", choices=TASKS)

@@ -242,8 +242,10 @@ class PickTask(Task):
             client.removeBody(self.sim._bodies_idx["object"])
         body = client.createMultiBody(baseMass=1.0, basePosition=position, **self._object_shapes[shape])
         if shape == "sphere":
-            # Without rolling friction a sphere nudged by a finger rolls on for ever.
-            client.changeDynamics(body, -1, rollingFriction=0.001, spinningFriction=0.001)
+            # A rubber ball: gripped a little off its equator, a ball with the default friction
+            # squeezed out of the fingers (8 of 200 expert episodes); without rolling friction
+            # one nudged by a finger rolled on for ever.
+            client.changeDynamics(body, -1, lateralFriction=1.5, rollingFriction=0.001, spinningFriction=0.001)
         self.sim._bodies_idx["object"] = body
 
     def _draw_start(self) -> np.ndarray:

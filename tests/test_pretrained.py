@@ -1,34 +1,47 @@
-"""The committed path2d policy really drives the robot to the goal from pixels."""
+"""The committed policies really do their tasks from pixels, replayed through the scripts users run."""
 
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
-from common.checkpoint import load_checkpoint
+from common.checkpoint import load_policy
 from common.rollout import evaluate, policy_actor
-from path2d.task import TASK
+from franka_pick.task import TASK as FRANKA
+from path2d.task import TASK as PATH2D
 
 ROOT = Path(__file__).resolve().parents[1]
-PRETRAINED = ROOT / "models" / "path2d" / "pretrained.pth"
+# (task, checkpoint, episodes, least successes): seeds 0..episodes-1, held out from training.
+COMMITTED = [
+    (PATH2D, "models/path2d/pretrained.pth", 20, 18),
+    (FRANKA, "models/franka_pick/pretrained.pth", 10, 8),
+    (FRANKA, "models/franka_pick/pretrained_sort.pth", 10, 8),
+]
 
 
-def test_pretrained_succeeds_on_at_least_90_percent_of_20_seeded_episodes():
-    ckpt = load_checkpoint(PRETRAINED, "path2d")
-    policy = TASK.make_policy(**ckpt["policy"])
-    policy.load_state_dict(ckpt["state_dict"])
-    env = TASK.make_env(**ckpt["env"])
-    episodes = evaluate(env, TASK, policy_actor(policy, torch.device("cpu")), range(20))
-    assert sum(e.success for e in episodes) >= 18
+@pytest.mark.parametrize(("task", "path", "episodes", "least"), COMMITTED, ids=[c[1] for c in COMMITTED])
+def test_committed_policy_succeeds_on_seeded_held_out_episodes(task, path, episodes, least):
+    policy, ckpt = load_policy(ROOT / path, task)
+    env = task.make_env(**ckpt["env"])
+    successes = sum(e.success for e in evaluate(env, task, policy_actor(policy, torch.device("cpu")), range(episodes)))
+    env.close()
+    assert successes >= least, f"{successes}/{episodes}"
 
 
-def test_replay_script_writes_the_documented_json_plot_and_video(tmp_path):
+def test_sort_policy_is_stored_with_the_sort_task():
+    _, ckpt = load_policy(ROOT / "models/franka_pick/pretrained_sort.pth", FRANKA)
+    assert ckpt["env"]["task"] == "sort" and ckpt["config"]["task"] == "sort"
+
+
+@pytest.mark.parametrize("task", ["path2d", "franka_pick"])
+def test_replay_script_writes_the_documented_json_plot_and_video(tmp_path, task):
     out = subprocess.run(
-        [sys.executable, "-m", "path2d.replay", str(PRETRAINED), "--episodes", "3", "--seed", "5",
+        [sys.executable, "-m", f"{task}.replay", f"models/{task}/pretrained.pth", "--episodes", "3", "--seed", "5",
          "--json", str(tmp_path / "r.json"), "--plot", str(tmp_path / "e.png"), "--video", str(tmp_path / "v.gif")],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
     )
     assert out.returncode == 0, out.stderr
     result = json.loads((tmp_path / "r.json").read_text())
@@ -38,3 +51,19 @@ def test_replay_script_writes_the_documented_json_plot_and_video(tmp_path):
     assert f"{result['successes']}/3 successes" in out.stdout
     assert (tmp_path / "e.png").read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "v.gif").read_bytes()[:3] == b"GIF"
+
+
+def test_replay_evaluates_a_checkpoint_on_another_kind_of_world(tmp_path):
+    results = {}
+    for layout in ("fixed", "random"):
+        out = subprocess.run(
+            [sys.executable, "-m", "path2d.replay", "models/path2d/pretrained.pth", "--layout", layout,
+             "--episodes", "3", "--json", str(tmp_path / f"{layout}.json")],
+            cwd=ROOT, capture_output=True, text=True, timeout=120,
+        )
+        assert out.returncode == 0, out.stderr
+        results[layout] = json.loads((tmp_path / f"{layout}.json").read_text())
+    fixed = subprocess.run([sys.executable, "-m", "path2d.replay", "models/path2d/pretrained.pth", "--episodes", "3"],
+                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert f"{results['fixed']['successes']}/3 successes" in fixed.stdout  # the checkpoint's own world
+    assert results["fixed"]["final_errors"] != results["random"]["final_errors"]
