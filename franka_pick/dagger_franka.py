@@ -29,7 +29,7 @@ class Config(DaggerConfig):
     steps_per_iter: int = new_default(DaggerConfig, "steps_per_iter", 200)
     train_steps: int = new_default(DaggerConfig, "train_steps", 600)
     augment_shift: int = new_default(DaggerConfig, "augment_shift", 2)
-    val_episodes: int = new_default(DaggerConfig, "val_episodes", 30)
+    val_episodes: int = new_default(DaggerConfig, "val_episodes", 100)
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")
     task: str = arg("pick", "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal", choices=TASKS)
