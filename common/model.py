@@ -19,9 +19,9 @@ class ImagePolicy(nn.Module):
         action_scale: the head's outputs are multiplied by it, so that it predicts O(1) values.
         channels: output channels of the convolution layers.
         hidden: width of the fully connected layer.
-        batch_norm: normalise each convolution's output over the batch. On franka_pick, where the
-            policy must place the fingers within a centimetre of the cube, it cut the training loss
-            of a 6000-sample behaviour-cloning set from 0.126 to 0.026 in 3000 steps at lr 1e-4.
+        batch_norm: normalise each convolution's output over the batch. At the report's lr of
+            1e-4 the plain network fitted franka_pick's labels too slowly to place the fingers
+            within the grasp tolerance; with batch norm it fits them within a few iterations.
     """
 
     def __init__(
