@@ -1,11 +1,42 @@
 import json
 
+import numpy as np
 import pytest
 
 from common.checkpoint import load_policy
-from common.dagger import run_dagger
+from common.dagger import collect, run_dagger
 from franka_pick.dagger_franka import Config
+from franka_pick.env import FrankaPickEnv
 from franka_pick.task import TASK
+
+
+class _RecordingEnv(FrankaPickEnv):
+    """Keeps every (observation, info) pair it hands out."""
+
+    def reset(self, **kw):
+        obs, info = super().reset(**kw)
+        self.seen.append((obs, info, False))
+        return obs, info
+
+    def step(self, action):
+        obs, r, te, tr, info = super().step(action)
+        self.seen.append((obs, info, te or tr))
+        return obs, r, te, tr, info
+
+
+def test_stored_camera_image_and_label_come_from_the_same_state():
+    env = _RecordingEnv(image_size=32, max_steps=12)
+    env.seen = []
+    expert = TASK.make_expert(env)
+    images, labels, _ = collect(env, expert, lambda obs, info: np.array([0.0, 0.0, 1.0, -1.0]), 0.5, "switch", 40,
+                                np.random.default_rng(0))
+    # The states shown to the expert, in order: every state but the last one of an ended episode.
+    queried = [(obs, info) for obs, info, ended in env.seen if not ended]
+    assert sum(ended for *_, ended in env.seen) >= 2, "the run should span several episodes"
+    for i in range(40):
+        np.testing.assert_array_equal(images[i], queried[i][0])
+        np.testing.assert_allclose(labels[i], expert(queried[i][1]), rtol=1e-6)
+    env.close()
 
 
 @pytest.mark.parametrize(("task", "goal"), [("pick", "fixed"), ("sort", "fixed"), ("pick", "random")])
