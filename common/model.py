@@ -36,9 +36,7 @@ class ImagePolicy(nn.Module):
     ) -> None:
         super().__init__()
         self.action_scale = float(action_scale)
-        ramp = torch.linspace(-1.0, 1.0, image_size)
-        grid = torch.stack([ramp.view(1, -1).expand(image_size, -1), ramp.view(-1, 1).expand(-1, image_size)])
-        self.register_buffer("coords", grid.unsqueeze(0), persistent=False)
+        self.register_buffer("coords", _coordinate_grid(image_size).unsqueeze(0), persistent=False)
         layers: list[nn.Module] = []
         prev = in_channels + 2
         for i, ch in enumerate(channels):
@@ -57,3 +55,60 @@ class ImagePolicy(nn.Module):
         x = images.float() / 255.0
         x = torch.cat([x, self.coords.expand(x.shape[0], -1, -1, -1)], dim=1)
         return self.action_scale * self.head(self.features(x))
+
+
+class FieldPolicy(nn.Module):
+    """Policy that computes an action for every place in the image and reads it off where the robot is.
+
+    A convolutional trunk keeps a 1/4-resolution feature map. Two spatial softmaxes (Levine et
+    al. 2016) find two things: a target (its expected position g) and the agent (weights a over
+    the map's cells). At every cell p a small per-cell network turns the trunk's features there
+    and the offset g - p into an action; the output is those actions averaged under a. Nothing
+    sees the whole map at once and, unlike ImagePolicy, the trunk gets no pixel coordinates, so
+    the policy cannot memorise a world from its picture: what it learns about a face near the
+    robot, or about heading for the goal, holds in any layout.
+
+    Args:
+        in_channels: image channels (any image side divisible by 4 will do).
+        action_dim: width of the action.
+        action_scale: the outputs are multiplied by it.
+        channels: width of the trunk.
+        hidden: width of the per-cell network.
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        action_dim: int,
+        action_scale: float = 1.0,
+        channels: int = 32,
+        hidden: int = 128,
+    ) -> None:
+        super().__init__()
+        self.action_scale = float(action_scale)
+        blocks = [(in_channels, channels // 2, 5, 2, 1), (channels // 2, channels, 3, 2, 1),
+                  (channels, channels, 3, 1, 1), (channels, channels, 3, 1, 2)]  # (in, out, kernel, stride, dilation)
+        layers: list[nn.Module] = []
+        for c_in, c_out, kernel, stride, dilation in blocks:
+            pad = dilation * (kernel // 2)
+            layers += [nn.Conv2d(c_in, c_out, kernel, stride, pad, dilation, bias=False), nn.BatchNorm2d(c_out),
+                       nn.ReLU()]
+        self.trunk = nn.Sequential(*layers)
+        self.locate = nn.Conv2d(channels, 2, 1)  # logits of the target's and the agent's softmax
+        self.field = nn.Sequential(nn.Conv2d(channels + 2, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, action_dim, 1))
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        features = self.trunk(images.float() / 255.0)
+        b, _, rows, cols = features.shape
+        cells = _coordinate_grid(rows).to(features.device)  # (2, rows, cols)
+        weights = torch.softmax(self.locate(features).flatten(2), dim=2)  # (B, 2, rows*cols)
+        target = weights[:, 0] @ cells.flatten(1).T  # (B, 2)
+        offset = target[:, :, None, None] - cells
+        actions = self.field(torch.cat([features, offset], dim=1)).flatten(2)  # (B, A, rows*cols)
+        return self.action_scale * (actions * weights[:, 1:2]).sum(2)
+
+
+def _coordinate_grid(size: int) -> torch.Tensor:
+    """(2, size, size): each pixel's x and y, from -1 to 1."""
+    ramp = torch.linspace(-1.0, 1.0, size)
+    return torch.stack([ramp.view(1, -1).expand(size, -1), ramp.view(-1, 1).expand(-1, size)])

@@ -35,6 +35,8 @@ class Config(DaggerConfig):
     layout: str = arg("fixed", "world: the report's fixed layout, or random squares and goal each episode",
                       choices=LAYOUTS)
     batch_norm: bool = arg(False, "batch normalisation in the CNN (helps it learn many different worlds)")
+    field: bool = arg(False, "a CNN that computes an action per place and reads it at the robot (common.model."
+                             "FieldPolicy): it carries over to unseen random layouts")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -48,7 +50,7 @@ class Config(DaggerConfig):
         env = {"image_size": self.image_size, "layout": self.layout}
         expert = {"formula": self.formula, "kp1": self.kp1, "kp2": self.kp2, "obstacle_clip": self.obstacle_clip,
                   "d": self.d}
-        return env, expert, {"image_size": self.image_size, "batch_norm": self.batch_norm}
+        return env, expert, {"image_size": self.image_size, "batch_norm": self.batch_norm, "field": self.field}
 
 
 def main() -> None:

@@ -2,17 +2,24 @@
 
 from __future__ import annotations
 
-from common.model import ImagePolicy
+from torch import nn
+
+from common.model import FieldPolicy, ImagePolicy
 
 
-def build_policy(image_size: int = 64, max_speed: float = 4.0, batch_norm: bool = False) -> ImagePolicy:
+def build_policy(image_size: int = 64, max_speed: float = 4.0, batch_norm: bool = False,
+                 field: bool = False) -> nn.Module:
     """CNN for path2d.
 
     Args:
         image_size: side of the observation image.
         max_speed: the env's speed limit, used to scale the outputs to O(1).
         batch_norm: normalise each convolution's output over the batch (common.model.ImagePolicy).
+        field: a common.model.FieldPolicy (it always normalises), which carries over to unseen
+            random layouts; else an ImagePolicy.
     """
+    if field:
+        return FieldPolicy(in_channels=1, action_dim=2, action_scale=max_speed)
     return ImagePolicy(
         in_channels=1, image_size=image_size, action_dim=2, action_scale=max_speed, batch_norm=batch_norm
     )

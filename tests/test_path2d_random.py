@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from common.checkpoint import load_checkpoint
+from common.checkpoint import load_checkpoint, load_policy
+from common.model import FieldPolicy
 from path2d import dagger_path2d
 from path2d.env import (
     BORDER,
@@ -126,16 +127,19 @@ def test_one_expert_follows_every_random_world(worlds):
     assert all(outcomes)
 
 
-def test_short_dagger_run_saves_the_random_layout_in_its_checkpoints(tmp_path, monkeypatch):
+@pytest.mark.parametrize("field", [False, True], ids=["ImagePolicy", "FieldPolicy"])
+def test_short_dagger_run_saves_the_random_layout_in_its_checkpoints(tmp_path, monkeypatch, field):
     models = tmp_path / "models"
     monkeypatch.setattr(sys, "argv", [
         "dagger_path2d", "--layout", "random", "--iterations", "2", "--steps-per-iter", "40", "--train-steps", "5",
         "--batch-size", "16", "--val-episodes", "2", "--image-size", "32", "--no-progress", "--device", "cpu",
-        "--models-dir", str(models), "--data-dir", str(tmp_path / "data"),
+        "--models-dir", str(models), "--data-dir", str(tmp_path / "data"), *(["--field"] if field else []),
     ])
     dagger_path2d.main()
     ckpt = load_checkpoint(models / "best.pth", "path2d")
     assert ckpt["env"] == {"image_size": 32, "layout": "random"} and ckpt["config"]["layout"] == "random"
+    policy, _ = load_policy(models / "best.pth", TASK)
+    assert isinstance(policy, FieldPolicy) is field
     env = TASK.make_env(**ckpt["env"])  # what replay builds from the checkpoint
     _, info = env.reset(seed=0)
     assert env.layout_kind == "random" and info["layout"] != Layout()
