@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from common.checkpoint import load_policy
+from common.model import FieldPolicy
 from common.rollout import evaluate, policy_actor
 from franka_pick.task import TASK as FRANKA
 from path2d.task import TASK as PATH2D
@@ -17,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # (task, checkpoint, episodes, least successes): seeds 0..episodes-1, held out from training.
 COMMITTED = [
     (PATH2D, "models/path2d/pretrained.pth", 20, 18),
+    (PATH2D, "models/path2d/pretrained_random.pth", 20, 18),
     (FRANKA, "models/franka_pick/pretrained.pth", 10, 8),
     (FRANKA, "models/franka_pick/pretrained_sort.pth", 10, 8),
 ]
@@ -29,6 +31,11 @@ def test_committed_policy_succeeds_on_seeded_held_out_episodes(task, path, episo
     successes = sum(e.success for e in evaluate(env, task, policy_actor(policy, torch.device("cpu")), range(episodes)))
     env.close()
     assert successes >= least, f"{successes}/{episodes}"
+
+
+def test_random_world_policy_is_stored_with_its_layout_and_architecture():
+    policy, ckpt = load_policy(ROOT / "models/path2d/pretrained_random.pth", PATH2D)
+    assert ckpt["env"]["layout"] == "random" and ckpt["policy"]["field"] and isinstance(policy, FieldPolicy)
 
 
 def test_sort_policy_is_stored_with_the_sort_task():
