@@ -21,6 +21,7 @@ COMMITTED = [
     (PATH2D, "models/path2d/pretrained_random.pth", 20, 18),
     (FRANKA, "models/franka_pick/pretrained.pth", 10, 8),
     (FRANKA, "models/franka_pick/pretrained_sort.pth", 10, 8),
+    (FRANKA, "models/franka_pick/pretrained_random_goal.pth", 10, 8),
 ]
 
 
@@ -36,6 +37,11 @@ def test_committed_policy_succeeds_on_seeded_held_out_episodes(task, path, episo
 def test_random_world_policy_is_stored_with_its_layout_and_architecture():
     policy, ckpt = load_policy(ROOT / "models/path2d/pretrained_random.pth", PATH2D)
     assert ckpt["env"]["layout"] == "random" and ckpt["policy"]["field"] and isinstance(policy, FieldPolicy)
+
+
+def test_random_goal_policy_is_stored_with_a_random_goal():
+    _, ckpt = load_policy(ROOT / "models/franka_pick/pretrained_random_goal.pth", FRANKA)
+    assert ckpt["env"]["goal"] == "random" and ckpt["config"]["goal"] == "random"
 
 
 def test_sort_policy_is_stored_with_the_sort_task():
