@@ -15,6 +15,7 @@ from __future__ import annotations
 import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -22,8 +23,8 @@ import torch
 from common.cli import arg, guarded, parse_config
 from common.dagger import VALIDATION_SEED, collect
 from common.dataset import AggregatedDataset
-from common.rollout import evaluate, policy_actor, summarize
-from common.train import train_policy
+from common.rollout import evaluate, policy_actor
+from common.train import mse, train_policy
 from path2d.env import Path2DEnv
 from path2d.model import build_policy
 from path2d.task import TASK
@@ -45,11 +46,11 @@ class Config:
     seed: int = arg(0, "seed of the data, the weights and the minibatches")
 
     def __post_init__(self) -> None:
-        for name in ("samples", "test_samples", "steps", "batch_size", "episodes"):
+        for name in ("test_samples", "steps", "batch_size", "episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        if self.samples < 10:
-            raise ValueError("--samples must be >= 10, so that some are held out")
+        if self.samples < 2:
+            raise ValueError(f"--samples must be >= 2 (sample 0 is held out), got {self.samples}")
 
 
 def main() -> None:
@@ -65,8 +66,13 @@ def main() -> None:
           f"answering zero scores MSE {float((new_labels ** 2).mean()):.3f}")
     print(f"{'CNN':<26} {'held-out MSE':>12} {'unseen MSE':>11} {'success':>9} {'seconds':>8}")
     with tempfile.TemporaryDirectory() as tmp:
-        dataset = AggregatedDataset(tmp, TASK.name, env.observation_space.shape, env.action_space.shape[0])
+        shape, width = env.observation_space.shape, env.action_space.shape[0]
+        for part in ("train", "unseen"):
+            (Path(tmp) / part).mkdir()
+        dataset = AggregatedDataset(Path(tmp) / "train", TASK.name, shape, width)
         dataset.aggregate(1, images, labels)
+        unseen_set = AggregatedDataset(Path(tmp) / "unseen", TASK.name, shape, width)
+        unseen_set.aggregate(1, new_images, new_labels)
         for name, kwargs in ARCHITECTURES.items():
             start = time.perf_counter()
             torch.manual_seed(cfg.seed)
@@ -74,13 +80,11 @@ def main() -> None:
             optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
             fit = train_policy(policy, optimizer, dataset, cfg.steps, cfg.batch_size,
                                torch.Generator().manual_seed(cfg.seed), device, progress=False)
-            policy.eval()
-            with torch.no_grad():
-                unseen = float(((policy(torch.from_numpy(new_images)).numpy() - new_labels) ** 2).mean())
+            unseen = mse(policy, unseen_set, np.arange(len(unseen_set)), device)
             seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.episodes)
-            successes = summarize(evaluate(env, TASK, policy_actor(policy, device), seeds))["success_rate"]
+            successes = sum(e.success for e in evaluate(env, TASK, policy_actor(policy, device), seeds))
             print(f"{name:<26} {fit['val_loss']:>12.3f} {unseen:>11.3f} "
-                  f"{round(successes * cfg.episodes):>4}/{cfg.episodes:<4} {time.perf_counter() - start:>8.0f}")
+                  f"{successes:>4}/{cfg.episodes:<4} {time.perf_counter() - start:>8.0f}")
     env.close()
 
 

@@ -36,7 +36,7 @@ class ImagePolicy(nn.Module):
     ) -> None:
         super().__init__()
         self.action_scale = float(action_scale)
-        self.register_buffer("coords", _coordinate_grid(image_size).unsqueeze(0), persistent=False)
+        self.register_buffer("coords", _coordinate_grid(image_size, image_size).unsqueeze(0), persistent=False)
         layers: list[nn.Module] = []
         prev = in_channels + 2
         for i, ch in enumerate(channels):
@@ -63,13 +63,14 @@ class FieldPolicy(nn.Module):
     A convolutional trunk keeps a 1/4-resolution feature map. Two spatial softmaxes (Levine et
     al. 2016) find two things: a target (its expected position g) and the agent (weights a over
     the map's cells). At every cell p a small per-cell network turns the trunk's features there
-    and the offset g - p into an action; the output is those actions averaged under a. Nothing
-    sees the whole map at once and, unlike ImagePolicy, the trunk gets no pixel coordinates, so
-    the policy cannot memorise a world from its picture: what it learns about a face near the
-    robot, or about heading for the goal, holds in any layout.
+    and the offset g - p into an action; the output is those actions averaged under a. Apart from
+    the two softmaxes every operation is local (the trunk sees 33 pixels across) and, unlike
+    ImagePolicy, the trunk gets no pixel coordinates, so a world's picture is hard to memorise
+    and what the policy learns about a face near the robot, or about heading for the goal, holds
+    in other layouts. Images may have any size; the map is ceil(side / 4) cells on each side.
 
     Args:
-        in_channels: image channels (any image side divisible by 4 will do).
+        in_channels: image channels.
         action_dim: width of the action.
         action_scale: the outputs are multiplied by it.
         channels: width of the trunk.
@@ -98,9 +99,9 @@ class FieldPolicy(nn.Module):
         self.field = nn.Sequential(nn.Conv2d(channels + 2, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, action_dim, 1))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """uint8 images (B, C, H, W) to actions (B, action_dim)."""
         features = self.trunk(images.float() / 255.0)
-        b, _, rows, cols = features.shape
-        cells = _coordinate_grid(rows).to(features.device)  # (2, rows, cols)
+        cells = _coordinate_grid(*features.shape[2:], device=features.device)  # (2, rows, cols)
         weights = torch.softmax(self.locate(features).flatten(2), dim=2)  # (B, 2, rows*cols)
         target = weights[:, 0] @ cells.flatten(1).T  # (B, 2)
         offset = target[:, :, None, None] - cells
@@ -108,7 +109,8 @@ class FieldPolicy(nn.Module):
         return self.action_scale * (actions * weights[:, 1:2]).sum(2)
 
 
-def _coordinate_grid(size: int) -> torch.Tensor:
-    """(2, size, size): each pixel's x and y, from -1 to 1."""
-    ramp = torch.linspace(-1.0, 1.0, size)
-    return torch.stack([ramp.view(1, -1).expand(size, -1), ramp.view(-1, 1).expand(-1, size)])
+def _coordinate_grid(rows: int, cols: int, device: torch.device | None = None) -> torch.Tensor:
+    """(2, rows, cols): each pixel's x and y, each from -1 to 1."""
+    xs = torch.linspace(-1.0, 1.0, cols, device=device)
+    ys = torch.linspace(-1.0, 1.0, rows, device=device)
+    return torch.stack([xs.view(1, -1).expand(rows, -1), ys.view(-1, 1).expand(-1, cols)])

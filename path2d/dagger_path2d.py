@@ -42,6 +42,8 @@ class Config(DaggerConfig):
         super().__post_init__()
         if self.image_size < 16:
             raise ValueError(f"--image-size must be >= 16 for the CNN, got {self.image_size}")
+        if self.field and self.batch_norm:
+            raise ValueError("--batch-norm is for the ImagePolicy; the --field CNN always normalises")
         if self.d <= 0 or self.obstacle_clip <= 0:
             raise ValueError("--d and --obstacle-clip must be positive")
 

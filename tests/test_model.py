@@ -36,8 +36,7 @@ def test_field_policy_reads_the_action_at_its_agent_softmax():
     with torch.no_grad():
         features = policy.trunk(images.float() / 255.0)
         logits = policy.locate(features)
-        # A large bias at one cell of the agent's logits puts all of its weight there.
-        policy.locate.bias.zero_()
+        # A large logit at one cell of the agent's map puts all of its weight there.
         hot = torch.zeros_like(logits[:, 1:2])
         hot[:, :, 5, 9] = 1e4
         weights_target = torch.softmax(logits[:, 0].flatten(1), 1)
@@ -62,7 +61,9 @@ def test_field_policy_trunk_gets_no_pixel_coordinates():
 
 def test_path2d_field_policy_is_rebuilt_from_its_checkpoint_alone(tmp_path):
     torch.manual_seed(0)
-    policy = build_policy(image_size=64, field=True).eval()
+    policy = build_policy(image_size=64, field=True)
+    policy(_images(16))  # train mode: moves the batch norm statistics, which the file must keep
+    policy.eval()
     save_checkpoint(tmp_path / "m.pth", task="path2d", env={"image_size": 64, "layout": "random"}, expert={},
                     policy={"image_size": 64, "field": True}, state_dict=policy.state_dict())
     loaded, _ = load_policy(tmp_path / "m.pth", TASK)
