@@ -23,7 +23,8 @@ def test_runs_start_from_the_task_scripts_defaults(name, config):
 
 def test_training_configs_hand_their_settings_to_env_expert_and_policy():
     env, expert, policy = Path2DConfig(layout="random", batch_norm=True).task_kwargs()
-    assert env == {"image_size": 64, "layout": "random"} and policy == {"image_size": 64, "batch_norm": True}
+    assert env == {"image_size": 64, "layout": "random"}
+    assert policy == {"image_size": 64, "batch_norm": True, "field": False}
     assert expert == {"formula": "robust", "kp1": 1.0, "kp2": 2.0, "obstacle_clip": 150.0, "d": 20.0}
     env, expert, _ = FrankaConfig(task="sort").task_kwargs()
     assert env == {"image_size": 64, "obj_range": 0.15, "distance_threshold": 0.05, "task": "sort", "goal": "fixed"}
