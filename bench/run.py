@@ -509,6 +509,12 @@ def machine() -> dict[str, Any]:
     }
 
 
+def _wall_time(run: dict[str, Any]) -> str:
+    """A default run's wall time, saying when it covers only the iterations after a resume."""
+    resumed = run["resumed_after_iteration"]
+    return f"{run['wall_seconds']:.0f} s" + (f" (resumed: iterations after {resumed} only)" if resumed else "")
+
+
 def _rate(r: dict[str, Any]) -> str:
     if "success_rate_mean" not in r:
         return f"{r['success_rate']:.3f}"
@@ -549,14 +555,14 @@ def summary(results: dict[str, Any]) -> str:
                 for r in c))
         c = t["costs"]
         warm, scratch = c["train_seconds_warm_start"], c["train_seconds_retrain"]
-        walls = [r["wall_seconds"] for r in c["default_runs"] if r["wall_seconds"] is not None]
+        walls = [_wall_time(r) for r in c["default_runs"] if r["wall_seconds"] is not None]
         lines += [
             f"training s/iteration, warm start: {warm[0]['train_seconds']:.1f} -> {warm[-1]['train_seconds']:.1f}; "
             f"retrain {c['retrain_epochs']} epochs: {scratch[0]['train_seconds']:.1f} -> "
             f"{scratch[-1]['train_seconds']:.1f} (D: {warm[0]['dataset_samples']} -> {warm[-1]['dataset_samples']})",
             f"bytes per sample: {c['bytes_per_sample']:,.0f} (the report's two RGB frames: "
             f"{c['report_bytes_per_sample']:,})",
-            "wall time of the default runs: " + (", ".join(f"{w:.0f} s" for w in walls) or "not recorded"),
+            "wall time of the default runs: " + (", ".join(walls) or "not recorded"),
         ]
         if "steps_per_second" in c:
             s = c["steps_per_second"]

@@ -45,6 +45,12 @@ def test_early_release_is_a_failed_episode_that_let_go_of_a_grasped_cube():
     assert (stats["successes"], stats["grasps"], stats["early_releases"], stats["mean_time_to_goal"]) == (1, 2, 1, 10)
 
 
+def test_a_resumed_runs_wall_time_says_it_covers_only_the_later_iterations():
+    assert run._wall_time({"wall_seconds": 648.4, "resumed_after_iteration": 0}) == "648 s"
+    assert run._wall_time({"wall_seconds": 433.2, "resumed_after_iteration": 7}) == (
+        "433 s (resumed: iterations after 7 only)")
+
+
 def test_dagger_versus_bc_is_inside_the_noise_unless_it_exceeds_both_spreads():
     bc = run.across_seeds([{"success_rate": r, "successes": 0, "episodes": 10, "mean_final_error": 0.0}
                            for r in (0.5, 0.6, 0.7)])
