@@ -14,7 +14,8 @@ run.json says it completed with those settings is reused; an unfinished one is r
 rerun, or one after a kill, trains only what is missing. Evaluations are redone every time.
 
 Test episodes use seeds 0..N-1, below the validation and collection seeds of training. Writes
-OUT/results.json (every number, the date, the machine and the command line) and OUT/*.png.
+OUT/results.json (every number, and per task the date, machine and command line of the call
+that measured it; a call updates only its own tasks) and OUT/*.png.
 """
 
 from __future__ import annotations
@@ -571,8 +572,29 @@ def summary(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def read_results(path: Path) -> dict[str, Any]:
+    """The tasks of the results file at `path` (none when there is no file).
+
+    Raises:
+        ValueError: the file exists but is not a results file of this script.
+    """
+    if not path.exists():
+        return {"tasks": {}}
+    try:
+        results = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path} is not valid JSON ({e}); move it away or pick another --out") from None
+    if not isinstance(results, dict) or not isinstance(results.get("tasks"), dict):
+        raise ValueError(f"{path} has no 'tasks' object, so it is not a results file of {PROG}; "
+                         "move it away or pick another --out")
+    return {"tasks": results["tasks"]}
+
+
 def benchmark(cfg: Config, command: str) -> dict[str, Any]:
-    """Measure every task of `cfg`, writing OUT/results.json after each one and the figures.
+    """Measure every task of `cfg`, updating OUT/results.json after each one, and write the figures.
+
+    Each task's entry records the date, command line, machine and settings of the call that
+    measured it; the entries of tasks this call does not measure are kept as they were.
 
     Args:
         cfg: what to measure.
@@ -581,17 +603,17 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
     Returns:
         The contents of results.json.
     """
-    out = Path(cfg.out)
-    results: dict[str, Any] = {
-        "date": datetime.now().astimezone().isoformat(timespec="seconds"),
-        "command": command,
-        "machine": machine(),
-        "config": asdict(cfg),
-        "tasks": {},
-    }
+    path = Path(cfg.out) / "results.json"
+    results = read_results(path)
     for name in cfg.task_names:
-        results["tasks"][name] = TaskBench(TASKS[name], cfg).measure(out)
-        atomic_write_bytes(out / "results.json", (json.dumps(results, indent=2) + "\n").encode())
+        results["tasks"][name] = {
+            "date": datetime.now().astimezone().isoformat(timespec="seconds"),
+            "command": command,
+            "machine": machine(),
+            "config": asdict(cfg),
+            **TaskBench(TASKS[name], cfg).measure(path.parent),
+        }
+        atomic_write_bytes(path, (json.dumps(results, indent=2) + "\n").encode())
     return results
 
 
@@ -600,7 +622,7 @@ def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     cfg = parse_config(Config, __doc__.splitlines()[0], argv, prog=PROG)
     results = benchmark(cfg, " ".join([PROG, shlex.join(argv)]).strip())
-    print(summary(results))
+    print(summary({"tasks": {name: results["tasks"][name] for name in cfg.task_names}}))
     print(f"\nwrote {Path(cfg.out) / 'results.json'}")
 
 

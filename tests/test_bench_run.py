@@ -74,14 +74,18 @@ def _quick(tmp_path):
 
 
 def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_path, capsys):
+    # An earlier call measured franka_pick into the same file: this call keeps that entry.
+    earlier = {"date": "earlier", "command": "python -m bench.run --tasks franka_pick", "methods": {}}
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "results.json").write_text(json.dumps({"tasks": {"franka_pick": earlier}}))
     results = _quick(tmp_path)
-    assert set(results) == {"date", "command", "machine", "config", "tasks"}
-    assert results["command"] == f"python -m bench.run --quick --tasks path2d --out {tmp_path / 'out'} " \
-                                 f"--work-dir {tmp_path / 'work'}"
-    assert results["machine"]["cpu_count"] >= 1 and results["config"]["test_episodes"] == 6
+    assert results == {"tasks": {"franka_pick": earlier, "path2d": results["tasks"]["path2d"]}}
     t = results["tasks"]["path2d"]
-    assert set(t) == {"training_config", "test_seeds", "methods", "dagger_vs_bc", "curves", "beta_sweep", "costs",
-                      "figures"}
+    assert t["command"] == f"python -m bench.run --quick --tasks path2d --out {tmp_path / 'out'} " \
+                           f"--work-dir {tmp_path / 'work'}"
+    assert t["machine"]["cpu_count"] >= 1 and t["config"]["test_episodes"] == 6
+    assert set(t) == {"date", "command", "machine", "config", "training_config", "test_seeds", "methods",
+                      "dagger_vs_bc", "curves", "beta_sweep", "costs", "figures"}
     assert t["test_seeds"] == [0, 5]
     methods = t["methods"]
     _check_rate(methods["expert"])
@@ -112,6 +116,7 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_
         assert (tmp_path / "out" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     printed = capsys.readouterr().out
     assert "dagger_blend - bc" in printed and "expert         6/6" in printed
+    assert "franka_pick" not in printed  # the summary shows only the tasks this call measured
     # 3 methods x 2 seeds, the sweep's other 4 b (b = 0.9 is DAgger blend's seed 0), the retrain run.
     assert printed.count("path2d: training") == 11
 
@@ -121,3 +126,14 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_
     assert "path2d: training" not in capsys.readouterr().out
     assert {p: p.stat().st_mtime_ns for p in (tmp_path / "work").rglob("*.pth")} == weights
     assert again["tasks"]["path2d"]["methods"] == methods and again["tasks"]["path2d"]["curves"] == t["curves"]
+
+
+@pytest.mark.parametrize(("text", "message"), [("{not json", "is not valid JSON"),
+                                               ('{"date": "x"}', "has no 'tasks' object"),
+                                               ("[1]", "has no 'tasks' object")])
+def test_a_results_file_it_cannot_read_stops_the_run_and_stays(tmp_path, text, message):
+    (tmp_path / "results.json").write_text(text)
+    with pytest.raises(ValueError, match=message):  # the script's guard prints it as one line
+        run.main(["--quick", "--tasks", "path2d", "--out", str(tmp_path), "--work-dir", str(tmp_path / "work")])
+    assert (tmp_path / "results.json").read_text() == text
+    assert not (tmp_path / "work").exists()  # it stopped before training anything
