@@ -14,8 +14,9 @@ run.json says it completed with those settings is reused; an unfinished one is r
 rerun, or one after a kill, trains only what is missing. Evaluations are redone every time.
 
 Test episodes use seeds 0..N-1, below the validation and collection seeds of training. Writes
-OUT/results.json (every number, and per task the date, machine and command line of the call
-that measured it; a call updates only its own tasks) and OUT/*.png.
+OUT/results.json (every number, and per task the date, command line, machine and settings of
+the call that evaluated it; a call updates only its own tasks) and OUT/*.png. A cached run's
+training and wall times are those of the call that trained it.
 """
 
 from __future__ import annotations
@@ -66,6 +67,8 @@ QUICK_TRAINING = {"iterations": 2, "steps_per_iter": 30, "train_steps": 10, "bat
                   "image_size": 32}
 QUICK_BENCH = {"test_episodes": 6, "train_seeds": 2, "sweep_seeds": 1, "curve_every": 1, "curve_episodes": 3,
                "retrain_epochs": 2, "speed_steps": 20, "speed_rounds": 1}
+# What each task's entry of results.json records about the call that measured it.
+PROVENANCE = ("date", "command", "machine", "config")
 # Config fields that neither the data nor the weights depend on; the cache key leaves them out.
 NOT_SETTINGS = (set(RESUME_MAY_CHANGE) - {"iterations"}) | {"models_dir", "data_dir"}
 
@@ -139,7 +142,7 @@ class Config:
     @property
     def task_names(self) -> list[str]:
         """The tasks asked for, in order."""
-        return [name for name in self.tasks.split(",") if name]
+        return list(dict.fromkeys(name for name in self.tasks.split(",") if name))
 
 
 def base_config(spec: TaskSpec, cfg: Config) -> DaggerConfig:
@@ -510,10 +513,10 @@ def machine() -> dict[str, Any]:
     }
 
 
-def _wall_time(run: dict[str, Any]) -> str:
+def _wall_time(default_run: dict[str, Any]) -> str:
     """A default run's wall time, saying when it covers only the iterations after a resume."""
-    resumed = run["resumed_after_iteration"]
-    return f"{run['wall_seconds']:.0f} s" + (f" (resumed: iterations after {resumed} only)" if resumed else "")
+    resumed = default_run["resumed_after_iteration"]
+    return f"{default_run['wall_seconds']:.0f} s" + (f" (resumed: iterations after {resumed} only)" if resumed else "")
 
 
 def _rate(r: dict[str, Any]) -> str:
@@ -573,7 +576,10 @@ def summary(results: dict[str, Any]) -> str:
 
 
 def read_results(path: Path) -> dict[str, Any]:
-    """The tasks of the results file at `path` (none when there is no file).
+    """The results file at `path` as {"tasks": {name: entry}}; {"tasks": {}} when there is no file.
+
+    A file of the older layout, with one date, command, machine and config for all its tasks,
+    has them copied into each task's entry.
 
     Raises:
         ValueError: the file exists but is not a results file of this script.
@@ -584,17 +590,21 @@ def read_results(path: Path) -> dict[str, Any]:
         results = json.loads(path.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ValueError(f"{path} is not valid JSON ({e}); move it away or pick another --out") from None
-    if not isinstance(results, dict) or not isinstance(results.get("tasks"), dict):
+    tasks = results.get("tasks") if isinstance(results, dict) else None
+    if not isinstance(tasks, dict) or not all(isinstance(entry, dict) for entry in tasks.values()):
         raise ValueError(f"{path} has no 'tasks' object, so it is not a results file of {PROG}; "
                          "move it away or pick another --out")
-    return {"tasks": results["tasks"]}
+    shared = {k: results[k] for k in PROVENANCE if k in results}
+    return {"tasks": {name: {**shared, **entry} for name, entry in tasks.items()}}
 
 
 def benchmark(cfg: Config, command: str) -> dict[str, Any]:
     """Measure every task of `cfg`, updating OUT/results.json after each one, and write the figures.
 
     Each task's entry records the date, command line, machine and settings of the call that
-    measured it; the entries of tasks this call does not measure are kept as they were.
+    evaluated it (a cached run's training times come from the call that trained it). Entries
+    of tasks this call does not measure are kept: the file is read again just before each write,
+    so a call measuring other tasks into the same folder meanwhile keeps its entries too.
 
     Args:
         cfg: what to measure.
@@ -604,15 +614,17 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
         The contents of results.json.
     """
     path = Path(cfg.out) / "results.json"
-    results = read_results(path)
+    results = read_results(path)  # a file that cannot be updated stops the call before any training
     for name in cfg.task_names:
-        results["tasks"][name] = {
+        entry = {
             "date": datetime.now().astimezone().isoformat(timespec="seconds"),
             "command": command,
             "machine": machine(),
             "config": asdict(cfg),
             **TaskBench(TASKS[name], cfg).measure(path.parent),
         }
+        results = read_results(path)
+        results["tasks"][name] = entry
         atomic_write_bytes(path, (json.dumps(results, indent=2) + "\n").encode())
     return results
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import re
+import stat
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -10,14 +13,29 @@ from typing import BinaryIO
 
 
 def _umask() -> int:
-    """The process's file-creation mask (reading it means setting it, so it is set back at once)."""
+    """The process's file-creation mask."""
+    with contextlib.suppress(OSError):
+        found = re.search(r"^Umask:\s*([0-7]+)$", Path("/proc/self/status").read_text(), re.MULTILINE)
+        if found:
+            return int(found.group(1), 8)
+    # Elsewhere the mask can only be read by setting it, so it is set back at once.
     mask = os.umask(0)
     os.umask(mask)
     return mask
 
 
+def _mode_of_open(path: Path) -> int:
+    """The permissions that open(path, "w") would leave: an existing file's own, else 0666 minus the umask."""
+    try:
+        return stat.S_IMODE(path.stat().st_mode)
+    except FileNotFoundError:
+        return 0o666 & ~_umask()
+
+
 def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
     """Write a file through a temporary sibling, fsync it, then rename it into place.
+
+    The file gets the permissions that writing it with open() would give, not mkstemp's 0600.
 
     Args:
         path: destination file; its folder is created if missing.
@@ -25,11 +43,13 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    mode = _mode_of_open(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        # mkstemp makes the file private (0600); give it the mode that open() would have.
-        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
+            # Some file systems refuse chmod; the data matters more than its mode.
+            with contextlib.suppress(OSError):
+                os.fchmod(f.fileno(), mode)
             write(f)
             f.flush()
             os.fsync(f.fileno())

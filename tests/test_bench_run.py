@@ -47,6 +47,7 @@ def test_early_release_is_a_failed_episode_that_let_go_of_a_grasped_cube():
 
 def test_a_resumed_runs_wall_time_says_it_covers_only_the_later_iterations():
     assert run._wall_time({"wall_seconds": 648.4, "resumed_after_iteration": 0}) == "648 s"
+    assert run._wall_time({"wall_seconds": 648.4, "resumed_after_iteration": None}) == "648 s"  # not recorded
     assert run._wall_time({"wall_seconds": 433.2, "resumed_after_iteration": 7}) == (
         "433 s (resumed: iterations after 7 only)")
 
@@ -128,12 +129,26 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_
     assert again["tasks"]["path2d"]["methods"] == methods and again["tasks"]["path2d"]["curves"] == t["curves"]
 
 
-@pytest.mark.parametrize(("text", "message"), [("{not json", "is not valid JSON"),
-                                               ('{"date": "x"}', "has no 'tasks' object"),
-                                               ("[1]", "has no 'tasks' object")])
-def test_a_results_file_it_cannot_read_stops_the_run_and_stays(tmp_path, text, message):
-    (tmp_path / "results.json").write_text(text)
-    with pytest.raises(ValueError, match=message):  # the script's guard prints it as one line
+@pytest.mark.parametrize(("text", "message"), [(b"{not json", "is not valid JSON"),
+                                               (b"\xff\xfe", "is not valid JSON"),
+                                               (b'{"date": "x"}', "has no 'tasks' object"),
+                                               (b'{"tasks": {"path2d": 5}}', "has no 'tasks' object"),
+                                               (b"[1]", "has no 'tasks' object")])
+def test_a_results_file_it_cannot_read_stops_the_run_and_is_left_unchanged(tmp_path, text, message):
+    (tmp_path / "results.json").write_bytes(text)
+    with pytest.raises(ValueError, match=message) as error:
         run.main(["--quick", "--tasks", "path2d", "--out", str(tmp_path), "--work-dir", str(tmp_path / "work")])
-    assert (tmp_path / "results.json").read_text() == text
+    assert "\n" not in str(error.value)  # the script's guard prints it as one line
+    assert (tmp_path / "results.json").read_bytes() == text
     assert not (tmp_path / "work").exists()  # it stopped before training anything
+
+
+def test_an_older_results_file_gives_each_task_its_own_date_and_command(tmp_path):
+    shared = {"date": "2026-12-13", "command": "python -m bench.run", "machine": {"cpu_count": 2}, "config": {}}
+    (tmp_path / "results.json").write_text(json.dumps({**shared, "tasks": {"path2d": {"methods": {}}}}))
+    assert run.read_results(tmp_path / "results.json") == {"tasks": {"path2d": {**shared, "methods": {}}}}
+    assert run.read_results(tmp_path / "absent.json") == {"tasks": {}}
+
+
+def test_each_task_is_measured_once():
+    assert run.Config(tasks="path2d,franka_pick,path2d").task_names == ["path2d", "franka_pick"]
