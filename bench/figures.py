@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from common.plots import _pyplot, _save
-from path2d.env import Layout
+from path2d.layout import Layout
 
 
 def _with_interval(ax, x: list[float], rows: list[dict[str, Any]], label: str) -> None:
@@ -54,8 +54,14 @@ def plot_covariate_shift(curves: dict[str, list[dict[str, Any]]], path: Path, ti
     for name, rows in curves.items():
         it = [r["iteration"] for r in rows]
         (line,) = ax.plot(it, [r["mse_own_states"] for r in rows], marker="o", label=f"{name}, own states")
-        ax.plot(it, [r["mse_expert_states"] for r in rows], marker="s", ls="--", color=line.get_color(),
-                label=f"{name}, expert's states")
+        ax.plot(
+            it,
+            [r["mse_expert_states"] for r in rows],
+            marker="s",
+            ls="--",
+            color=line.get_color(),
+            label=f"{name}, expert's states",
+        )
     ax.set(xlabel="iteration", ylabel="MSE to expert action", yscale="log", title=title)
     ax.grid(True)
     ax.legend()

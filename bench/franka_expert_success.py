@@ -10,80 +10,100 @@ as a student's actions do under DAgger; the expert is still asked at every step.
 
 from __future__ import annotations
 
-import argparse
+import sys
+from pathlib import Path
+
+if not __package__:  # run as a file: import the project from the repository root, not this folder
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
 from collections import Counter
 from dataclasses import dataclass
+from typing import Any, SupportsFloat
 
+import gymnasium as gym
 import numpy as np
 
-from franka_pick.env import FrankaPickEnv
+from common.cli import arg, parse_config
+from common.rollout import Actor, Episode, expert_actor, run_episode
 from franka_pick.expert import FSMExpert, Phase
+from franka_pick.task import TASK
+
+PROG = "python -m bench.franka_expert_success"
 
 
 @dataclass
-class Outcome:
-    """How one episode ended."""
+class Config:
+    """The FSM expert on seeded FrankaPick episodes."""
 
-    success: bool
-    kind: str
-    length: int
+    episodes: int = arg(200, "number of episodes; episode k uses seed SEED + k")
+    seed: int = arg(0, "seed of the first episode")
+    noise: float = arg(0.0, "std of Gaussian noise on executed actions")
 
 
-def run_episode(env: FrankaPickEnv, expert: FSMExpert, seed: int, noise: float, rng: np.random.Generator) -> Outcome:
-    """Let the expert drive one episode from `env.reset(seed=seed)`.
+class LastInfo(gym.Wrapper):
+    """Keeps the info of the latest step: the actor never sees the last one, which tells how the episode ended."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.info: dict[str, Any] = {}
+
+    def step(self, action: np.ndarray) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, self.info = super().step(action)
+        return obs, reward, terminated, truncated, self.info
+
+
+def with_noise(act: Actor, std: float, rng: np.random.Generator) -> Actor:
+    """`act` with Gaussian noise of standard deviation `std` added to each action, clipped to [-1, 1]."""
+
+    def noisy(obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        action = act(obs, info)
+        return np.clip(action + rng.normal(0.0, std, action.shape), -1.0, 1.0)
+
+    return noisy
+
+
+def failure(episode: Episode, last_info: dict[str, Any], expert: FSMExpert) -> str:
+    """What went wrong in a failed episode.
 
     Args:
-        env: the env.
-        expert: the expert.
-        seed: reset seed.
-        noise: standard deviation of the Gaussian noise added to the executed action.
-        rng: draws the noise.
+        episode: the episode, with the "grasp" flag tracked.
+        last_info: the info of its last step.
+        expert: the expert that drove it.
     """
-    _, info = env.reset(seed=seed)
-    grasped = False
-    length = 0
-    while True:
-        action = expert(info)
-        if noise > 0:
-            action = np.clip(action + rng.normal(0.0, noise, action.shape), -1.0, 1.0)
-        _, _, terminated, truncated, info = env.step(action)
-        length += 1
-        grasped |= info["grasp"]
-        if terminated or truncated:
-            break
-    if info["success"]:
-        kind = "success"
-    elif info["object"][2] < 0:
-        kind = "cube off the table"
-    elif not grasped:
-        kind = "never grasped"
-    elif expert.phase(info) is Phase.MOVE_TO_GOAL:
-        kind = "held at timeout"
-    else:
-        kind = "dropped, not picked up again"
-    return Outcome(bool(info["success"]), kind, length)
+    if last_info["object"][2] < 0:
+        return "cube off the table"
+    if not episode.ever["grasp"]:
+        return "never grasped"
+    if expert.phase(last_info) is Phase.MOVE_TO_GOAL:
+        return "held at timeout"
+    return "dropped, not picked up again"
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=200, help="number of episodes; episode k uses seed SEED + k")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
-    parser.add_argument("--noise", type=float, default=0.0, help="std of Gaussian noise on executed actions")
-    args = parser.parse_args()
-    env = FrankaPickEnv()
-    expert = FSMExpert(distance_threshold=env.distance_threshold)
-    rng = np.random.default_rng(args.seed)
-    outcomes = [run_episode(env, expert, args.seed + k, args.noise, rng) for k in range(args.episodes)]
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
+    env = TASK.make_env()
+    expert = TASK.make_expert(env)
+    act = expert_actor(expert)
+    if cfg.noise > 0:
+        act = with_noise(act, cfg.noise, np.random.default_rng(cfg.seed))
+    watched = LastInfo(env)
+    episodes: list[Episode] = []
+    failures: Counter[str] = Counter()
+    for seed in range(cfg.seed, cfg.seed + cfg.episodes):
+        episode = run_episode(watched, TASK, act, seed, flags=("grasp",))
+        episodes.append(episode)
+        if not episode.success:
+            failures[failure(episode, watched.info, expert)] += 1
     env.close()
-    successes = sum(o.success for o in outcomes)
-    lengths = [o.length for o in outcomes if o.success]
+    successes = sum(e.success for e in episodes)
+    lengths = [e.length for e in episodes if e.success]
     print(
-        f"FSM expert, seeds {args.seed}..{args.seed + args.episodes - 1}, action noise {args.noise}: "
-        f"{successes}/{args.episodes} successes ({successes / args.episodes:.1%})"
+        f"FSM expert, seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}, action noise {cfg.noise}: "
+        f"{successes}/{cfg.episodes} successes ({successes / cfg.episodes:.1%})"
     )
     if lengths:
         print(f"  steps to success: mean {np.mean(lengths):.1f}, max {max(lengths)} (episode limit {env.max_steps})")
-    for kind, count in Counter(o.kind for o in outcomes if not o.success).most_common():
+    for kind, count in failures.most_common():
         print(f"  failed, {kind}: {count}")
 
 

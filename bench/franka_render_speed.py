@@ -10,17 +10,34 @@ that a background load slows both alike; the median round is printed.
 
 from __future__ import annotations
 
-import argparse
+import sys
+from pathlib import Path
+
+if not __package__:  # run as a file: import the project from the repository root, not this folder
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
 import statistics
 import time
+from dataclasses import dataclass
 
 import gymnasium as gym
 import panda_gym  # noqa: F401  (registers PandaPickAndPlace-v3)
 
+from common.cli import arg, parse_config
 from franka_pick.env import FrankaPickEnv
 
+PROG = "python -m bench.franka_render_speed"
 STOCK = "stock panda-gym PandaPickAndPlace-v3"
 OURS = "ours FrankaPick-v0"
+
+
+@dataclass
+class Config:
+    """Steps per second of stock panda-gym and of FrankaPick, rendering every step."""
+
+    steps: int = arg(300, "timed steps per env and round")
+    rounds: int = arg(3, "alternating rounds; the median is printed")
+    image_size: int = arg(64, "side of the square image, pixels")
 
 
 def steps_per_second(env: gym.Env, steps: int, render: bool, seed: int = 0) -> float:
@@ -75,14 +92,10 @@ def compare(steps: int, rounds: int, image_size: int = 64) -> dict[str, list[flo
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=300, help="timed steps per env and round")
-    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds; the median is printed")
-    parser.add_argument("--image-size", type=int, default=64, help="side of the square image, pixels")
-    args = parser.parse_args()
-    n = args.image_size
-    rates = compare(args.steps, args.rounds, n)
-    print(f"{n}x{n} image every step, {args.steps} random steps x {args.rounds} rounds, steps/s:")
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
+    n = cfg.image_size
+    rates = compare(cfg.steps, cfg.rounds, n)
+    print(f"{n}x{n} image every step, {cfg.steps} random steps x {cfg.rounds} rounds, steps/s:")
     medians = {name: statistics.median(values) for name, values in rates.items()}
     for name, values in rates.items():
         print(f"  {name:<38} median {medians[name]:7.1f}   rounds {', '.join(f'{v:.1f}' for v in values)}")

@@ -12,15 +12,20 @@ Always answering zero scores the mean squared label, printed first.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+if not __package__:  # run as a file: import the project from the repository root, not this folder
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
 import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from common.cli import arg, guarded, parse_config
+from common.cli import arg, check_minimum, guarded, parse_config
 from common.dagger import VALIDATION_SEED, collect
 from common.dataset import AggregatedDataset
 from common.rollout import evaluate, policy_actor
@@ -46,9 +51,7 @@ class Config:
     seed: int = arg(0, "seed of the data, the weights and the minibatches")
 
     def __post_init__(self) -> None:
-        for name in ("test_samples", "steps", "batch_size", "episodes"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        check_minimum(self, 1, "test_samples", "steps", "batch_size", "episodes")
         if self.samples < 2:
             raise ValueError(f"--samples must be >= 2 (sample 0 is held out), got {self.samples}")
 
@@ -57,13 +60,18 @@ def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
     torch.set_flush_denormal(True)
     device = torch.device("cpu")
-    env = Path2DEnv(layout="random")
+    env = Path2DEnv(layout_mode="random")
     expert = TASK.make_expert(env)
-    images, labels, _ = collect(env, expert, None, 1.0, "blend", cfg.samples, np.random.default_rng([cfg.seed, 1]))
-    new_images, new_labels, _ = collect(env, expert, None, 1.0, "blend", cfg.test_samples,
-                                        np.random.default_rng([cfg.seed, 2]))
-    print(f"{cfg.samples} training and {cfg.test_samples} unseen-world expert samples; "
-          f"answering zero scores MSE {float((new_labels ** 2).mean()):.3f}")
+    images, labels, _ = collect(
+        env, expert, None, beta=1.0, mixing="blend", steps=cfg.samples, rng=np.random.default_rng([cfg.seed, 1])
+    )
+    new_images, new_labels, _ = collect(
+        env, expert, None, beta=1.0, mixing="blend", steps=cfg.test_samples, rng=np.random.default_rng([cfg.seed, 2])
+    )
+    print(
+        f"{cfg.samples} training and {cfg.test_samples} unseen-world expert samples; "
+        f"answering zero scores MSE {float((new_labels**2).mean()):.3f}"
+    )
     print(f"{'CNN':<26} {'held-out MSE':>12} {'unseen MSE':>11} {'success':>9} {'seconds':>8}")
     with tempfile.TemporaryDirectory() as tmp:
         shape, width = env.observation_space.shape, env.action_space.shape[0]
@@ -78,13 +86,23 @@ def main() -> None:
             torch.manual_seed(cfg.seed)
             policy = build_policy(**kwargs)
             optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
-            fit = train_policy(policy, optimizer, dataset, cfg.steps, cfg.batch_size,
-                               torch.Generator().manual_seed(cfg.seed), device, progress=False)
+            fit = train_policy(
+                policy,
+                optimizer,
+                dataset,
+                cfg.steps,
+                cfg.batch_size,
+                torch.Generator().manual_seed(cfg.seed),
+                device,
+                progress=False,
+            )
             unseen = mse(policy, unseen_set, np.arange(len(unseen_set)), device)
             seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.episodes)
             successes = sum(e.success for e in evaluate(env, TASK, policy_actor(policy, device), seeds))
-            print(f"{name:<26} {fit['val_loss']:>12.3f} {unseen:>11.3f} "
-                  f"{successes:>4}/{cfg.episodes:<4} {time.perf_counter() - start:>8.0f}")
+            print(
+                f"{name:<26} {fit['val_loss']:>12.3f} {unseen:>11.3f} "
+                f"{successes:>4}/{cfg.episodes:<4} {time.perf_counter() - start:>8.0f}"
+            )
     env.close()
 
 

@@ -3,38 +3,52 @@
     python -m bench.path2d_random_expert --episodes 200 --seed 0
     python -m bench.path2d_random_expert --episodes 200 --seed 0 --formula report
 
-Episode k uses seed SEED + k, whose reset draws the world (`Path2DEnv(layout="random")`). A world
+Episode k uses seed SEED + k, whose reset draws the world (`Path2DEnv(layout_mode="random")`). A world
 is redrawn when the goal circle would touch a square or no path leads from the start to the goal;
 `info["layout_redraws"]` counts the worlds discarded before the one kept.
 """
 
 from __future__ import annotations
 
-import argparse
+import sys
+from pathlib import Path
+
+if not __package__:  # run as a file: import the project from the repository root, not this folder
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
 from collections import Counter
+from dataclasses import dataclass
 
 import numpy as np
 
-from common.rollout import evaluate
+from common.cli import arg, parse_config
+from common.rollout import evaluate, expert_actor
 from path2d.expert import FORMULAS
 from path2d.task import TASK
 
+PROG = "python -m bench.path2d_random_expert"
+
+
+@dataclass
+class Config:
+    """The APF expert on seeded random path2d worlds."""
+
+    episodes: int = arg(200, "number of episodes; episode k uses seed SEED + k")
+    seed: int = arg(0, "seed of the first episode")
+    formula: str = arg("robust", "expert field: robust, or the report's formula as written", choices=FORMULAS)
+
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=200, help="number of episodes; episode k uses seed SEED + k")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
-    parser.add_argument("--formula", default="robust", choices=FORMULAS, help="expert field")
-    args = parser.parse_args()
-    env = TASK.make_env(layout="random")
-    expert = TASK.make_expert(env, formula=args.formula)
-    seeds = range(args.seed, args.seed + args.episodes)
-    episodes = evaluate(env, TASK, lambda obs, info: expert(info), seeds)
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
+    env = TASK.make_env(layout_mode="random")
+    expert = TASK.make_expert(env, formula=cfg.formula)
+    seeds = range(cfg.seed, cfg.seed + cfg.episodes)
+    episodes = evaluate(env, TASK, expert_actor(expert), seeds)
     worlds = [env.reset(seed=s)[1] for s in seeds]  # the same worlds again, to describe them
     env.close()
     successes = sum(e.success for e in episodes)
     print(
-        f"APF expert ({args.formula}), random layouts, seeds {seeds[0]}..{seeds[-1]}: "
+        f"APF expert ({cfg.formula}), random layouts, seeds {seeds[0]}..{seeds[-1]}: "
         f"{successes}/{len(episodes)} successes ({successes / len(episodes):.1%})"
     )
     lengths = [e.length for e in episodes if e.success]

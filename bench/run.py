@@ -9,49 +9,51 @@ franka_pick.dagger_franka.Config) with only what a comparison varies changed: be
 of expert labels; DAgger mixes with blend or switch; the sweep varies b; the cost comparison
 retrains from scratch. Training seed s is --seed s, so seed 0 is the committed default run.
 
-Each run is cached under --work-dir in a folder named by a hash of its settings. A run whose
-run.json says it completed with those settings is reused; an unfinished one is resumed; so a
-rerun, or one after a kill, trains only what is missing. Evaluations are redone every time.
+Each run is cached under --work-dir in a folder named by a hash of its settings (bench/cache.py).
+A run whose run.json says it completed with those settings is reused; an unfinished one is
+resumed; so a rerun, or one after a kill, trains only what is missing. Evaluations are redone
+every time (bench/probes.py, bench/stats.py).
 
 Test episodes use seeds 0..N-1, below the validation and collection seeds of training. Writes
 OUT/results.json (every number, and per task the date, command line, machine and settings of
-the call that evaluated it; a call updates only its own tasks) and OUT/*.png. A cached run's
-training and wall times are those of the call that trained it.
+the call that evaluated it; a call updates only its own tasks; bench/report.py) and OUT/*.png.
+A cached run's training and wall times are those of the call that trained it.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
-import platform
+import sys
+from pathlib import Path
+
+if not __package__:  # run as a file: import the project from the repository root, not this folder
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
 import shlex
 import statistics
-import sys
-import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from datetime import datetime
-from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 
 from bench import figures
+from bench.cache import NOT_SETTINGS, Run, train
 from bench.franka_render_speed import OURS, STOCK, compare
+from bench.probes import Probe, describe
+from bench.report import machine, read_results, summary, update_results
+from bench.stats import across_seeds, pool_curves, versus
 from common.checkpoint import CheckpointError, load_policy
-from common.cli import arg, guarded, parse_config
-from common.dagger import MANIFEST_FILE, METRICS_FILE, RESUME_MAY_CHANGE, VALIDATION_SEED, DaggerConfig, run_dagger
+from common.cli import arg, check_minimum, guarded, parse_config
+from common.dagger import VALIDATION_SEED, DaggerConfig
 from common.dataset import AggregatedDataset, DatasetError
-from common.fileio import atomic_write_bytes
-from common.rollout import Actor, Episode, evaluate, policy_actor, resolve_device, summarize
-from common.stats import mean_std, wilson_interval
-from common.task import Expert, Task
+from common.rollout import Actor, Episode, evaluate, expert_actor, policy_actor, resolve_device
+from common.task import Task
 from common.train import mse
 from franka_pick.dagger_franka import Config as FrankaConfig
 from franka_pick.task import TASK as FRANKA
 from path2d.dagger_path2d import Config as Path2DConfig
-from path2d.env import Layout
+from path2d.layout import Layout
 from path2d.task import TASK as PATH2D
 
 PROG = "python -m bench.run"
@@ -63,14 +65,24 @@ METHODS = {  # name -> what it changes in the task's default training config
 CURVE_METHODS = ("bc", "dagger_blend")
 SWEEP_BASES = (0.0, 0.3, 0.5, 0.7, 0.9)
 # Training settings of --quick: enough to run every step of the pipeline, not to learn anything.
-QUICK_TRAINING = {"iterations": 2, "steps_per_iter": 30, "train_steps": 10, "batch_size": 16, "val_episodes": 2,
-                  "image_size": 32}
-QUICK_BENCH = {"test_episodes": 6, "train_seeds": 2, "sweep_seeds": 1, "curve_every": 1, "curve_episodes": 3,
-               "retrain_epochs": 2, "speed_steps": 20, "speed_rounds": 1}
-# What each task's entry of results.json records about the call that measured it.
-PROVENANCE = ("date", "command", "machine", "config")
-# Config fields that neither the data nor the weights depend on; the cache key leaves them out.
-NOT_SETTINGS = (set(RESUME_MAY_CHANGE) - {"iterations"}) | {"models_dir", "data_dir"}
+QUICK_TRAINING = {
+    "iterations": 2,
+    "steps_per_iter": 30,
+    "train_steps": 10,
+    "batch_size": 16,
+    "val_episodes": 2,
+    "image_size": 32,
+}
+QUICK_BENCH = {
+    "test_episodes": 6,
+    "train_seeds": 2,
+    "sweep_seeds": 1,
+    "curve_every": 1,
+    "curve_episodes": 3,
+    "retrain_epochs": 2,
+    "speed_steps": 20,
+    "speed_rounds": 1,
+}
 
 
 @dataclass(frozen=True)
@@ -132,10 +144,18 @@ class Config:
         unknown = sorted(set(self.task_names) - set(TASKS))
         if unknown or not self.task_names:
             raise ValueError(f"--tasks must name some of {', '.join(TASKS)}, got {self.tasks!r}")
-        for name in ("test_episodes", "train_seeds", "sweep_seeds", "curve_every", "curve_episodes",
-                     "retrain_epochs", "speed_steps", "speed_rounds"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        check_minimum(
+            self,
+            1,
+            "test_episodes",
+            "train_seeds",
+            "sweep_seeds",
+            "curve_every",
+            "curve_episodes",
+            "retrain_epochs",
+            "speed_steps",
+            "speed_rounds",
+        )
         if max(self.test_episodes, self.curve_episodes) > VALIDATION_SEED:
             raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
 
@@ -150,191 +170,16 @@ def base_config(spec: TaskSpec, cfg: Config) -> DaggerConfig:
     return replace(spec.config(), progress=False, device=cfg.device, **(QUICK_TRAINING if cfg.quick else {}))
 
 
-def settings_key(config: dict[str, Any]) -> str:
-    """Hash of the settings that a run's data and weights depend on."""
-    kept = {k: v for k, v in config.items() if k not in NOT_SETTINGS}
-    return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()[:12]
-
-
-def _read_json(path: Path) -> Any:
-    """The file's JSON, or None when it does not exist."""
-    return json.loads(path.read_text()) if path.exists() else None
-
-
-@dataclass
-class Run:
-    """A complete training run in the cache.
+class TestEpisodes(NamedTuple):
+    """A driver on the test episodes.
 
     Attributes:
-        cfg: its config, pointing at its models and data folders.
-        rows: its metrics, one per iteration.
-        wall_seconds: wall time of the call that finished it; None if that was not recorded.
-        resumed_after: iterations that an earlier, interrupted call had done (not in wall_seconds).
+        stats: bench.probes.describe's results (with the run's details, for a trained policy).
+        positions: the robot's (x, y) at every step, (steps, 2); empty when the task tracks none.
     """
 
-    cfg: DaggerConfig
-    rows: list[dict[str, Any]]
-    wall_seconds: float | None
-    resumed_after: int | None
-
-    @property
-    def models_dir(self) -> Path:
-        """Where its model_N.pth, best.pth and metrics are."""
-        return Path(self.cfg.models_dir)
-
-    @property
-    def name(self) -> str:
-        """Its cache folder's name."""
-        return self.models_dir.parent.name
-
-
-def train(spec: TaskSpec, cfg: DaggerConfig, work_dir: Path) -> Run:
-    """Train `cfg`'s run in its cache folder, unless a complete run with these settings is there.
-
-    An unfinished run with these settings is resumed; anything else in the folder is replaced.
-    """
-    key = settings_key(asdict(cfg))
-    training = f"retrain{cfg.retrain_epochs}" if cfg.retrain_epochs else f"warm{cfg.train_steps}"
-    name = f"{cfg.beta_schedule}{cfg.beta_base:g}-{cfg.mixing}-{training}-seed{cfg.seed}-{key}"
-    folder = work_dir / spec.task.name / name
-    cfg = replace(cfg, models_dir=str(folder / "models"), data_dir=str(folder / "data"))
-    manifest = _read_json(folder / "models" / MANIFEST_FILE)
-    same = manifest is not None and settings_key(manifest["config"]) == key
-    done = manifest["completed_iterations"] if same else 0
-    timing_path = folder / "timing.json"
-    if done < cfg.iterations:
-        print(f"{spec.task.name}: training {folder.name}" + (f", resuming after iteration {done}" if done else ""),
-              flush=True)
-        start = time.perf_counter()
-        run_dagger(spec.task, replace(cfg, resume=same, overwrite=not same))
-        timing = {"wall_seconds": time.perf_counter() - start, "resumed_after_iteration": done}
-        atomic_write_bytes(timing_path, json.dumps(timing).encode())
-    timing = _read_json(timing_path) or {}
-    rows = [json.loads(line) for line in (folder / "models" / METRICS_FILE).read_text().splitlines()]
-    return Run(cfg, rows, timing.get("wall_seconds"), timing.get("resumed_after_iteration"))
-
-
-@dataclass
-class Probe:
-    """An actor that also asks the expert about every state it acts in.
-
-    It sums the squared error of its actions against the expert's labels and can keep the
-    observations with their labels (a fixed set of states to score other policies on) and the
-    robot's positions.
-
-    Attributes:
-        act: the actor that drives.
-        expert: labels every state.
-        keep_states: keep each observation and its label.
-        position: info key of the robot's position to keep; "" keeps none.
-    """
-
-    act: Actor
-    expert: Expert
-    keep_states: bool = False
-    position: str = ""
-    squared_error: float = 0.0
-    values: int = 0
-    images: list[np.ndarray] = field(default_factory=list)
-    labels: list[np.ndarray] = field(default_factory=list)
-    positions: list[np.ndarray] = field(default_factory=list)
-
-    def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        action = np.asarray(self.act(obs, info))
-        label = self.expert(info)
-        self.squared_error += float(np.sum((action - label) ** 2))
-        self.values += action.size
-        if self.keep_states:
-            self.images.append(obs)
-            self.labels.append(label)
-        if self.position:
-            self.positions.append(np.asarray(info[self.position])[:2])
-        return action
-
-    @property
-    def mse(self) -> float:
-        """Mean squared error to the expert per action component, as common.train.mse measures it."""
-        return self.squared_error / self.values
-
-
-def early_release(episode: Episode) -> bool:
-    """Whether the episode let the cube go before the goal.
-
-    That is: the cube was grasped (both fingers touching it) at some step, the episode did not
-    succeed, and at its last step the cube was not held. A cube held until the time ran out is
-    not an early release, nor is a cube released on the goal (a success).
-    """
-    return episode.ever["grasp"] and not episode.success and not episode.at_end["grasp"]
-
-
-def describe(episodes: list[Episode]) -> dict[str, Any]:
-    """Successes with their Wilson 95% interval, mean final error, outcomes, mean time to goal; grasps if tracked."""
-    n, k = len(episodes), sum(e.success for e in episodes)
-    lengths = [e.length for e in episodes if e.success]
-    result = {
-        "episodes": n,
-        "successes": k,
-        "success_rate": k / n,
-        "wilson95": list(wilson_interval(k, n)),
-        "mean_final_error": summarize(episodes)["mean_final_error"],
-        "collisions": sum(e.outcome == "collision" for e in episodes),
-        "timeouts": sum(e.outcome == "timeout" for e in episodes),
-        "mean_time_to_goal": float(np.mean(lengths)) if lengths else None,
-    }
-    if "grasp" in episodes[0].ever:
-        result["grasps"] = sum(e.ever["grasp"] for e in episodes)
-        result["grasp_rate"] = result["grasps"] / n
-        result["early_releases"] = sum(early_release(e) for e in episodes)
-    return result
-
-
-def across_seeds(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
-    """Mean and standard deviation of the per-seed success rates, and the pooled count's Wilson interval."""
-    rate, std = mean_std([r["success_rate"] for r in per_seed])
-    k, n = sum(r["successes"] for r in per_seed), sum(r["episodes"] for r in per_seed)
-    return {
-        "success_rate_mean": rate,
-        "success_rate_std": std,
-        "pooled_successes": k,
-        "pooled_episodes": n,
-        "pooled_success_rate": k / n,
-        "pooled_wilson95": list(wilson_interval(k, n)),
-        "mean_final_error_mean": statistics.fmean(r["mean_final_error"] for r in per_seed),
-        "seeds": per_seed,
-    }
-
-
-def versus(dagger: dict[str, Any], bc: dict[str, Any]) -> dict[str, Any]:
-    """DAgger's mean success rate minus BC's, and whether that is inside the noise of training seeds.
-
-    The difference is inside the noise unless it exceeds the sum of the two methods' standard
-    deviations across seeds (their mean +- std bands do not overlap); with one seed the spread
-    is unknown and inside_noise is None.
-    """
-    difference = dagger["success_rate_mean"] - bc["success_rate_mean"]
-    stds = (dagger["success_rate_std"], bc["success_rate_std"])
-    spread = None if None in stds else sum(stds)
-    return {"difference": difference, "seed_spread": spread,
-            "inside_noise": None if spread is None else abs(difference) <= spread}
-
-
-def pool_curves(curves: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
-    """Per iteration: successes pooled over the seeds' curves, with a Wilson interval, and mean MSEs."""
-    pooled = []
-    for rows in zip(*curves, strict=True):
-        k, n = sum(r["successes"] for r in rows), sum(r["episodes"] for r in rows)
-        pooled.append({
-            "iteration": rows[0]["iteration"],
-            "expert_labels": rows[0]["expert_labels"],
-            "successes": k,
-            "episodes": n,
-            "success_rate": k / n,
-            "wilson95": list(wilson_interval(k, n)),
-            "mse_expert_states": statistics.fmean(r["mse_expert_states"] for r in rows),
-            "mse_own_states": statistics.fmean(r["mse_own_states"] for r in rows),
-            "per_seed": list(rows),
-        })
-    return pooled
+    stats: dict[str, Any]
+    positions: np.ndarray
 
 
 class TaskBench:
@@ -343,50 +188,43 @@ class TaskBench:
     def __init__(self, spec: TaskSpec, cfg: Config) -> None:
         self.spec, self.cfg = spec, cfg
         self.base = base_config(spec, cfg)
-        env_kwargs, expert_kwargs, _ = self.base.task_kwargs()
-        self.env = spec.task.make_env(**env_kwargs)
-        self.expert = spec.task.make_expert(self.env, **expert_kwargs)
+        kwargs = self.base.task_kwargs()
+        self.env = spec.task.make_env(**kwargs.env)
+        self.expert = spec.task.make_expert(self.env, **kwargs.expert)
         self.device = resolve_device(cfg.device)
         self.work_dir = Path(cfg.work_dir)
-        self.positions: dict[str, np.ndarray] = {}  # "expert" or run folder -> robot positions of its test episodes
-        self._tests: dict[Path, dict[str, Any]] = {}
+        self._tests: dict[Path, TestEpisodes] = {}  # models folder -> its best.pth's test episodes
 
     def run(self, seed: int, **changes: Any) -> Run:
         """The cached run of the default config with `changes` and this training seed."""
-        return train(self.spec, replace(self.base, seed=seed, **changes), self.work_dir)
+        return train(self.spec.task, replace(self.base, seed=seed, **changes), self.work_dir)
 
     def episodes(self, act: Actor, seeds: range, keep_states: bool = False) -> tuple[list[Episode], Probe]:
         """Run `act` on these seeds, asking the expert about every state."""
         probe = Probe(act, self.expert, keep_states, self.spec.position)
         return evaluate(self.env, self.spec.task, probe, seeds, flags=self.spec.flags), probe
 
-    def expert_actor(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        """The expert as an actor: it reads the info, not the image."""
-        return self.expert(info)
-
     def load(self, path: Path) -> torch.nn.Module:
         """A checkpoint's policy, on the benchmark's device."""
         return load_policy(path, self.spec.task)[0].to(self.device)
 
-    def test_expert(self) -> dict[str, Any]:
-        """The expert on the test episodes."""
-        episodes, probe = self.episodes(self.expert_actor, range(self.cfg.test_episodes))
-        self.positions["expert"] = np.array(probe.positions)
-        return describe(episodes)
+    def test(self, act: Actor) -> TestEpisodes:
+        """`act` on the test episodes."""
+        episodes, probe = self.episodes(act, range(self.cfg.test_episodes))
+        return TestEpisodes(describe(episodes), np.array(probe.positions))
 
-    def test(self, run: Run) -> dict[str, Any]:
+    def test_run(self, run: Run) -> TestEpisodes:
         """best.pth of `run` on the test episodes (measured once per run)."""
         if run.models_dir not in self._tests:
-            policy = self.load(run.models_dir / "best.pth")
-            episodes, probe = self.episodes(policy_actor(policy, self.device), range(self.cfg.test_episodes))
-            self.positions[run.name] = np.array(probe.positions)
-            self._tests[run.models_dir] = {
+            tested = self.test(policy_actor(self.load(run.models_dir / "best.pth"), self.device))
+            stats = {
                 "seed": run.cfg.seed,
-                **describe(episodes),
+                **tested.stats,
                 "run": run.name,
                 "wall_seconds": run.wall_seconds,
                 "resumed_after_iteration": run.resumed_after,
             }
+            self._tests[run.models_dir] = TestEpisodes(stats, tested.positions)
         return self._tests[run.models_dir]
 
     def expert_states(self) -> AggregatedDataset:
@@ -395,9 +233,13 @@ class TaskBench:
         Kept as a dataset shard so that common.train.mse scores policies on it exactly as
         training scores D.
         """
-        _, probe = self.episodes(self.expert_actor, range(self.cfg.curve_episodes), keep_states=True)
-        dataset = AggregatedDataset(self.work_dir / self.spec.task.name / "expert_states", self.spec.task.name,
-                                    self.env.observation_space.shape, self.env.action_space.shape[0])
+        _, probe = self.episodes(expert_actor(self.expert), range(self.cfg.curve_episodes), keep_states=True)
+        dataset = AggregatedDataset(
+            self.work_dir / self.spec.task.name / "expert_states",
+            self.spec.task.name,
+            self.env.observation_space.shape,
+            self.env.action_space.shape[0],
+        )
         dataset.aggregate(1, np.stack(probe.images), np.stack(probe.labels).astype(np.float32))
         return dataset
 
@@ -408,15 +250,16 @@ class TaskBench:
         for i in sorted({*range(1, n + 1, self.cfg.curve_every), n}):
             policy = self.load(run.models_dir / f"model_{i}.pth")
             episodes, probe = self.episodes(policy_actor(policy, self.device), range(self.cfg.curve_episodes))
-            k = sum(e.success for e in episodes)
-            rows.append({
-                "iteration": i,
-                "expert_labels": run.rows[i - 1]["dataset_samples"],
-                "successes": k,
-                "episodes": len(episodes),
-                "mse_own_states": probe.mse,
-                "mse_expert_states": mse(policy, states, np.arange(len(states)), self.device),
-            })
+            rows.append(
+                {
+                    "iteration": i,
+                    "expert_labels": run.rows[i - 1]["dataset_samples"],
+                    "successes": sum(e.success for e in episodes),
+                    "episodes": len(episodes),
+                    "mse_own_states": probe.mse,
+                    "mse_expert_states": mse(policy, states, np.arange(len(states)), self.device),
+                }
+            )
         return rows
 
     def measure(self, out: Path) -> dict[str, Any]:
@@ -428,14 +271,15 @@ class TaskBench:
         name, cfg = self.spec.task.name, self.cfg
         seeds = range(cfg.train_seeds)
         runs = {method: [self.run(s, **changes) for s in seeds] for method, changes in METHODS.items()}
-        methods = {"expert": self.test_expert()}
-        methods |= {method: across_seeds([self.test(r) for r in rs]) for method, rs in runs.items()}
+        expert = self.test(expert_actor(self.expert))
+        tests = {method: [self.test_run(r) for r in rs] for method, rs in runs.items()}
+        methods = {"expert": expert.stats} | {m: across_seeds([t.stats for t in ts]) for m, ts in tests.items()}
         states = self.expert_states()
         curves = {method: pool_curves([self.curve(r, states) for r in runs[method]]) for method in CURVE_METHODS}
         sweep = []
         for b in SWEEP_BASES:
             sweep_runs = [self.run(s, beta_schedule="exponential", beta_base=b) for s in range(cfg.sweep_seeds)]
-            sweep.append({"beta_base": b, **across_seeds([self.test(r) for r in sweep_runs])})
+            sweep.append({"beta_base": b, **across_seeds([self.test_run(r).stats for r in sweep_runs])})
         default, retrain = runs["dagger_blend"][0], self.run(0, retrain_epochs=cfg.retrain_epochs)
         costs = self.costs(runs["dagger_blend"], retrain)
         self.env.close()
@@ -445,11 +289,12 @@ class TaskBench:
             f"{name}_beta_sweep.png": lambda p: figures.plot_beta_sweep(sweep, p, f"{name}, {cfg.sweep_seeds} seed(s)"),
             f"{name}_covariate_shift.png": lambda p: figures.plot_covariate_shift(curves, p, title),
             f"{name}_train_cost.png": lambda p: figures.plot_train_cost(
-                {"warm start": default.rows, f"retrain, {cfg.retrain_epochs} epochs": retrain.rows}, p, name),
+                {"warm start": default.rows, f"retrain, {cfg.retrain_epochs} epochs": retrain.rows}, p, name
+            ),
         }
         if self.spec.position:
-            visits = {"expert": self.positions["expert"], "bc": self.positions[runs["bc"][0].name],
-                      "dagger_blend": self.positions[default.name]}
+            # Beside the expert, the training seed 0 runs of BC and of the default DAgger.
+            visits = {"expert": expert.positions} | {m: tests[m][0].positions for m in ("bc", "dagger_blend")}
             written[f"{name}_visits.png"] = lambda p: figures.plot_visits(visits, self.spec.world, p, name)
         for file, plot in written.items():
             plot(out / file)
@@ -463,7 +308,6 @@ class TaskBench:
             "costs": costs,
             "figures": sorted(written),
         }
-
 
     def costs(self, defaults: list[Run], retrain: Run) -> dict[str, Any]:
         """Training time against dataset size, bytes per sample, wall times and, if asked for, env speed.
@@ -480,122 +324,26 @@ class TaskBench:
             "bytes_per_sample": last["dataset_bytes"] / last["dataset_samples"],
             "report_bytes_per_sample": 2 * size * size * 3,
             "report_bytes_assumption": "the report's code pickled two full RGB frames per sample; taken at this "
-                                       f"run's image size, 2 x {size} x {size} x 3 bytes, as the README does",
-            "default_runs": [{"seed": r.cfg.seed, "wall_seconds": r.wall_seconds,
-                              "resumed_after_iteration": r.resumed_after} for r in defaults],
+            f"run's image size, 2 x {size} x {size} x 3 bytes, as the README does",
+            "default_runs": [
+                {"seed": r.cfg.seed, "wall_seconds": r.wall_seconds, "resumed_after_iteration": r.resumed_after}
+                for r in defaults
+            ],
         }
         if self.spec.compare_speed:
             rates = compare(cfg.speed_steps, cfg.speed_rounds, size)
             costs["steps_per_second"] = {
-                "stock": statistics.median(rates[STOCK]), "ours": statistics.median(rates[OURS]),
-                "steps": cfg.speed_steps, "rounds": cfg.speed_rounds,
+                "stock": statistics.median(rates[STOCK]),
+                "ours": statistics.median(rates[OURS]),
+                "steps": cfg.speed_steps,
+                "rounds": cfg.speed_rounds,
             }
         return costs
 
 
 def _cost(row: dict[str, Any]) -> dict[str, Any]:
-    return {"iteration": row["iteration"], "dataset_samples": row["dataset_samples"],
-            "train_seconds": row["train_seconds"]}
-
-
-def machine() -> dict[str, Any]:
-    """What the numbers were measured on."""
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "cpu_count": os.cpu_count(),
-        "usable_cpus": usable,
-        "torch_threads": torch.get_num_threads(),
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-        "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None,
-    }
-
-
-def _wall_time(default_run: dict[str, Any]) -> str:
-    """A default run's wall time, saying when it covers only the iterations after a resume."""
-    resumed = default_run["resumed_after_iteration"]
-    return f"{default_run['wall_seconds']:.0f} s" + (f" (resumed: iterations after {resumed} only)" if resumed else "")
-
-
-def _rate(r: dict[str, Any]) -> str:
-    if "success_rate_mean" not in r:
-        return f"{r['success_rate']:.3f}"
-    std = r["success_rate_std"]
-    return f"{r['success_rate_mean']:.3f}" + ("" if std is None else f" +- {std:.3f}")
-
-
-def summary(results: dict[str, Any]) -> str:
-    """The results as a readable table, one block per task."""
-    lines = []
-    for name, t in results["tasks"].items():
-        m, grasps = t["methods"], "grasps" in t["methods"]["expert"]
-        extra = "grasps  early rel." if grasps else "collisions  time to goal"
-        lines += [f"\n{name}: {t['test_seeds'][1] + 1} test episodes (seeds {t['test_seeds'][0]}-{t['test_seeds'][1]})",
-                  f"{'driver':<14} {'successes per seed':<24} {'rate mean +- std':<18} {'pooled Wilson 95%':<18} "
-                  f"{'final err':>9}  {extra}"]
-        for method, r in m.items():
-            per_seed = r.get("seeds", [r])
-            counts = " ".join(f"{s['successes']}/{s['episodes']}" for s in per_seed)
-            low, high = r["pooled_wilson95"] if "seeds" in r else r["wilson95"]
-            err = r["mean_final_error_mean"] if "seeds" in r else r["mean_final_error"]
-            if grasps:
-                tail = f"{sum(s['grasps'] for s in per_seed):>6}  {sum(s['early_releases'] for s in per_seed):>10}"
-            else:
-                times = [s["mean_time_to_goal"] for s in per_seed if s["mean_time_to_goal"] is not None]
-                time_to_goal = f"{statistics.fmean(times):.1f}" if times else "-"
-                tail = f"{sum(s['collisions'] for s in per_seed):>10}  {time_to_goal:>12}"
-            lines.append(f"{method:<14} {counts:<24} {_rate(r):<18} [{low:.3f}, {high:.3f}]    {err:>9.3f}  {tail}")
-        for method, v in t["dagger_vs_bc"].items():
-            verdict = {None: "one seed: spread unknown", True: "inside the noise", False: "exceeds the seed spread"}
-            spread = "-" if v["seed_spread"] is None else f"{v['seed_spread']:.3f}"
-            lines.append(f"{method} - bc: {v['difference']:+.3f} (seed spread {spread}): {verdict[v['inside_noise']]}")
-        lines.append("beta sweep, best.pth: " + ", ".join(f"b={s['beta_base']:g} {_rate(s)}" for s in t["beta_sweep"]))
-        for method in CURVE_METHODS:
-            c = t["curves"][method]
-            lines.append(f"{method} by iteration (labels: success, MSE expert's / own states): " + ", ".join(
-                f"{r['expert_labels']}: {r['success_rate']:.2f}, {r['mse_expert_states']:.3g}/{r['mse_own_states']:.3g}"
-                for r in c))
-        c = t["costs"]
-        warm, scratch = c["train_seconds_warm_start"], c["train_seconds_retrain"]
-        walls = [_wall_time(r) for r in c["default_runs"] if r["wall_seconds"] is not None]
-        lines += [
-            f"training s/iteration, warm start: {warm[0]['train_seconds']:.1f} -> {warm[-1]['train_seconds']:.1f}; "
-            f"retrain {c['retrain_epochs']} epochs: {scratch[0]['train_seconds']:.1f} -> "
-            f"{scratch[-1]['train_seconds']:.1f} (D: {warm[0]['dataset_samples']} -> {warm[-1]['dataset_samples']})",
-            f"bytes per sample: {c['bytes_per_sample']:,.0f} (the report's two RGB frames: "
-            f"{c['report_bytes_per_sample']:,})",
-            "wall time of the default runs: " + (", ".join(walls) or "not recorded"),
-        ]
-        if "steps_per_second" in c:
-            s = c["steps_per_second"]
-            lines.append(f"env steps/s with an image every step: stock {s['stock']:.1f}, ours {s['ours']:.1f} "
-                         f"({s['ours'] / s['stock']:.1f}x)")
-    return "\n".join(lines)
-
-
-def read_results(path: Path) -> dict[str, Any]:
-    """The results file at `path` as {"tasks": {name: entry}}; {"tasks": {}} when there is no file.
-
-    A file of the older layout, with one date, command, machine and config for all its tasks,
-    has them copied into each task's entry.
-
-    Raises:
-        ValueError: the file exists but is not a results file of this script.
-    """
-    if not path.exists():
-        return {"tasks": {}}
-    try:
-        results = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path} is not valid JSON ({e}); move it away or pick another --out") from None
-    tasks = results.get("tasks") if isinstance(results, dict) else None
-    if not isinstance(tasks, dict) or not all(isinstance(entry, dict) for entry in tasks.values()):
-        raise ValueError(f"{path} has no 'tasks' object, so it is not a results file of {PROG}; "
-                         "move it away or pick another --out")
-    shared = {k: results[k] for k in PROVENANCE if k in results}
-    return {"tasks": {name: {**shared, **entry} for name, entry in tasks.items()}}
+    """An iteration's training time with its dataset size."""
+    return {k: row[k] for k in ("iteration", "dataset_samples", "train_seconds")}
 
 
 def benchmark(cfg: Config, command: str) -> dict[str, Any]:
@@ -603,8 +351,7 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
 
     Each task's entry records the date, command line, machine and settings of the call that
     evaluated it (a cached run's training times come from the call that trained it). Entries
-    of tasks this call does not measure are kept: the file is read again just before each write,
-    so a call measuring other tasks into the same folder meanwhile keeps its entries too.
+    of tasks this call does not measure are kept (bench.report.update_results).
 
     Args:
         cfg: what to measure.
@@ -623,9 +370,7 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
             "config": asdict(cfg),
             **TaskBench(TASKS[name], cfg).measure(path.parent),
         }
-        results = read_results(path)
-        results["tasks"][name] = entry
-        atomic_write_bytes(path, (json.dumps(results, indent=2) + "\n").encode())
+        results = update_results(path, name, entry)
     return results
 
 

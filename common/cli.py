@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any, TypeVar
+
+from tqdm import tqdm
 
 C = TypeVar("C")
 
@@ -31,9 +34,7 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
     `cls.__post_init__` rejects with ValueError, end the program with one line on stderr and
     exit code 2.
     """
-    parser = _OneLineParser(
-        prog=prog, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
-    )
+    parser = _OneLineParser(prog=prog, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     for f in dataclasses.fields(cls):
         meta = f.metadata
         kwargs: dict[str, Any] = {"help": meta.get("help", "")}
@@ -62,6 +63,47 @@ def guarded(main: Callable[[], None], errors: tuple[type[BaseException], ...], p
         fail(str(e), prog)
     except KeyboardInterrupt:
         fail("interrupted", prog)
+
+
+def check_minimum(cfg: Any, minimum: float, *names: str) -> None:
+    """Raise ValueError naming the flag when one of the fields `names` of `cfg` is below `minimum`."""
+    for name in names:
+        if getattr(cfg, name) < minimum:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= {minimum}, got {getattr(cfg, name)}")
+
+
+PROJECT_PACKAGES = ("common", "path2d", "franka_pick", "bench")
+
+
+def show_log(verbose: bool) -> None:
+    """With --verbose, print this project's debug log to stderr (not that of matplotlib, PIL and the like)."""
+    if not verbose:
+        return
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    for name in PROJECT_PACKAGES:
+        logger = logging.getLogger(name)
+        logger.setLevel(logging.DEBUG)
+        logger.addHandler(handler)
+
+
+def check_choices(cfg: Any) -> None:
+    """Raise ValueError naming the flag when a field of dataclass `cfg` with "choices" holds another value.
+
+    argparse checks them on the command line; this catches a Config built in code.
+    """
+    for f in dataclasses.fields(cfg):
+        choices = f.metadata.get("choices")
+        if choices is not None and getattr(cfg, f.name) not in choices:
+            raise ValueError(
+                f"--{f.name.replace('_', '-')} must be one of {', '.join(map(str, choices))}, "
+                f"got {getattr(cfg, f.name)!r}"
+            )
+
+
+def progress_bar(iterable: Iterable[Any], enabled: bool = True, **kwargs: Any) -> tqdm:
+    """A tqdm bar on stderr, drawn only when stderr is a terminal: redirected to a file, every redraw would stay."""
+    return tqdm(iterable, disable=None if enabled else True, **kwargs)
 
 
 def arg(default: Any, help: str, **metadata: Any) -> Any:

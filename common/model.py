@@ -87,13 +87,20 @@ class FieldPolicy(nn.Module):
     ) -> None:
         super().__init__()
         self.action_scale = float(action_scale)
-        blocks = [(in_channels, channels // 2, 5, 2, 1), (channels // 2, channels, 3, 2, 1),
-                  (channels, channels, 3, 1, 1), (channels, channels, 3, 1, 2)]  # (in, out, kernel, stride, dilation)
+        blocks = [
+            (in_channels, channels // 2, 5, 2, 1),
+            (channels // 2, channels, 3, 2, 1),
+            (channels, channels, 3, 1, 1),
+            (channels, channels, 3, 1, 2),
+        ]  # (in, out, kernel, stride, dilation)
         layers: list[nn.Module] = []
         for c_in, c_out, kernel, stride, dilation in blocks:
             pad = dilation * (kernel // 2)
-            layers += [nn.Conv2d(c_in, c_out, kernel, stride, pad, dilation, bias=False), nn.BatchNorm2d(c_out),
-                       nn.ReLU()]
+            layers += [
+                nn.Conv2d(c_in, c_out, kernel, stride, pad, dilation, bias=False),
+                nn.BatchNorm2d(c_out),
+                nn.ReLU(),
+            ]
         self.trunk = nn.Sequential(*layers)
         self.locate = nn.Conv2d(channels, 2, 1)  # logits of the target's and the agent's softmax
         self.field = nn.Sequential(nn.Conv2d(channels + 2, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, action_dim, 1))

@@ -11,10 +11,10 @@ import gymnasium as gym
 import numpy as np
 
 from common.checkpoint import CheckpointError, load_policy
-from common.cli import arg, guarded, parse_config
+from common.cli import arg, check_choices, check_minimum, guarded, parse_config
 from common.fileio import atomic_write_bytes
 from common.plots import plot_error_curves
-from common.rollout import Actor, evaluate, policy_actor, resolve_device, summarize
+from common.rollout import Actor, evaluate, expert_actor, policy_actor, resolve_device, summarize
 from common.task import Task
 
 
@@ -28,13 +28,11 @@ class EpisodesConfig:
     video: str = arg("", "record all episodes to this GIF")
     render: str = arg("none", "human: show a window (needs a display)", choices=("none", "human"))
     json: str = arg("", "write the results to this JSON file")
-    device: str = arg("auto", "torch device: auto, cpu, cuda")
 
     def __post_init__(self) -> None:
-        if self.episodes < 1:
-            raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
-        if self.seed < 0:
-            raise ValueError(f"--seed must be >= 0, got {self.seed}")
+        check_minimum(self, 1, "episodes")
+        check_minimum(self, 0, "seed")
+        check_choices(self)
         if self.video and not self.video.lower().endswith(".gif"):
             raise ValueError(f"--video must name a .gif file, got {self.video!r}")
         if self.plot and not self.plot.lower().endswith(".png"):
@@ -42,10 +40,51 @@ class EpisodesConfig:
 
 
 @dataclass
+class DemoConfig(EpisodesConfig):
+    """Let a task's expert drive; each task's demo_expert script says how to build its env and expert."""
+
+    def label(self) -> str:
+        """What drives, for messages and the JSON's "model"."""
+        raise NotImplementedError
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of the task's make_env."""
+        raise NotImplementedError
+
+    def expert_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of the task's make_expert."""
+        return {}
+
+
+def demo_main(task: Task, config: type[DemoConfig], description: str, prog: str) -> None:
+    """The whole demo_expert script: parse a DemoConfig and play its episodes with the expert acting.
+
+    Args:
+        task: the task.
+        config: the task's DemoConfig subclass.
+        description: the script's --help line.
+        prog: the script's name in messages.
+    """
+
+    def main() -> None:
+        cfg = parse_config(config, description, prog=prog)
+        play(
+            task,
+            cfg.env_kwargs(),
+            lambda env: expert_actor(task.make_expert(env, **cfg.expert_kwargs())),
+            cfg,
+            label=cfg.label(),
+        )
+
+    guarded(main, (ValueError, OSError, RuntimeError), prog)
+
+
+@dataclass
 class ReplayConfig(EpisodesConfig):
     """Replay a checkpoint."""
 
     model: str = arg("", "checkpoint file (model_N.pth, best.pth, pretrained.pth)", positional=True)
+    device: str = arg("auto", "torch device: auto, cpu, cuda")
 
     def env_overrides(self) -> dict[str, Any]:
         """Env settings to use instead of the checkpoint's (a task's replay adds flags for them)."""
@@ -99,13 +138,14 @@ def play(
     episodes = evaluate(env, task, act, seeds, record=bool(cfg.plot or cfg.video))
     env.close()
     for ep in episodes:
-        print(f"episode seed {ep.seed}: {ep.outcome}, "
-              f"{ep.length} steps, final error {ep.final_error:.3f}")
+        print(f"episode seed {ep.seed}: {ep.outcome}, {ep.length} steps, final error {ep.final_error:.3f}")
     stats = summarize(episodes)
     successes = sum(ep.success for ep in episodes)
     outcomes = {k: sum(ep.outcome == k for ep in episodes) for k in sorted({ep.outcome for ep in episodes})}
-    print(f"{label}: {successes}/{len(episodes)} successes, mean final error {stats['mean_final_error']:.3f}, "
-          f"outcomes {outcomes}")
+    print(
+        f"{label}: {successes}/{len(episodes)} successes, mean final error {stats['mean_final_error']:.3f}, "
+        f"outcomes {outcomes}"
+    )
     result = {
         "episodes": len(episodes),
         "successes": successes,

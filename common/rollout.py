@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from common.task import Task
+from common.task import Expert, Task
 
 Actor = Callable[[np.ndarray, dict[str, Any]], np.ndarray]
 """Chooses an action from the observation and the info (a policy must read only the observation)."""
@@ -58,6 +58,11 @@ def policy_actor(policy: nn.Module, device: torch.device) -> Actor:
     return act
 
 
+def expert_actor(expert: Expert) -> Actor:
+    """Let the expert act: it reads the privileged state in info, never the image."""
+    return lambda obs, info: expert(info)
+
+
 def run_episode(
     env: gym.Env, task: Task, act: Actor, seed: int, record: bool = False, flags: Sequence[str] = ()
 ) -> Episode:
@@ -99,9 +104,8 @@ def evaluate(
 
 
 def summarize(episodes: Sequence[Episode]) -> dict[str, float]:
-    """Success rate, mean final error and mean length of a set of episodes."""
+    """Success rate and mean final error of a set of episodes."""
     return {
         "success_rate": float(np.mean([e.success for e in episodes])),
         "mean_final_error": float(np.mean([e.final_error for e in episodes])),
-        "mean_length": float(np.mean([e.length for e in episodes])),
     }

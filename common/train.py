@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import torch
 from torch import nn
-from tqdm import tqdm
 
+from common.cli import progress_bar
 from common.dataset import AggregatedDataset
 
 VALIDATION_EVERY = 10  # sample k of D is held out for validation when k % 10 == 0
@@ -19,8 +17,9 @@ def validation_mask(n: int) -> np.ndarray:
     return np.arange(n) % VALIDATION_EVERY == 0
 
 
-def mse(model: nn.Module, dataset: AggregatedDataset, indices: np.ndarray, device: torch.device,
-        batch_size: int = 128) -> float:
+def mse(
+    model: nn.Module, dataset: AggregatedDataset, indices: np.ndarray, device: torch.device, batch_size: int = 128
+) -> float:
     """Mean squared error of `model` on samples `indices` of `dataset`, in batches, without gradients."""
     if len(indices) == 0:
         return float("nan")
@@ -61,6 +60,7 @@ def train_policy(
     model: nn.Module,
     optimizer: torch.optim.Optimizer,
     dataset: AggregatedDataset,
+    *,
     steps: int,
     batch_size: int,
     generator: torch.Generator,
@@ -78,20 +78,19 @@ def train_policy(
         batch_size: minibatch size.
         generator: source of the minibatch indices (seeded, for reproducible runs).
         device: where to train.
-        progress: show a progress bar.
+        progress: show a progress bar (on a terminal only).
         shift: if > 0, each training image is translated by up to this many pixels (random_shift).
 
     Returns:
-        {"train_loss", "val_loss", "train_samples", "val_samples", "train_seconds"}.
+        {"train_loss": mean loss of the last quarter of steps, "val_loss": MSE on D's held-out split}.
     """
-    start = time.perf_counter()
     held_out = validation_mask(len(dataset))
     train_idx, val_idx = np.flatnonzero(~held_out), np.flatnonzero(held_out)
     if len(train_idx) == 0:
         raise ValueError("the dataset has no training samples")
     model.train()
     running = []
-    for _ in tqdm(range(steps), desc="train", leave=False, disable=not progress):
+    for _ in progress_bar(range(steps), desc="train", leave=False, enabled=progress):
         pick = torch.randint(len(train_idx), (min(batch_size, len(train_idx)),), generator=generator)
         images, actions = dataset.gather(train_idx[pick.numpy()])
         x = torch.from_numpy(images)
@@ -107,7 +106,4 @@ def train_policy(
     return {
         "train_loss": float(np.mean(tail)),
         "val_loss": mse(model, dataset, val_idx, device),
-        "train_samples": int(len(train_idx)),
-        "val_samples": int(len(val_idx)),
-        "train_seconds": time.perf_counter() - start,
     }

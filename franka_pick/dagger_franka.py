@@ -1,24 +1,27 @@
 """Train a CNN to pick and place with the Franka from pixels with DAgger, taught by the FSM expert.
 
-    python -m franka_pick.dagger_franka                   # b = 0.9, T = 200, lr = 1e-4, e = 0.05
-    python -m franka_pick.dagger_franka --beta-base 0.3   # the report's b, which learns far less here
-    python -m franka_pick.dagger_franka --task sort --models-dir models/franka_sort --data-dir data/franka_sort
-    python -m franka_pick.dagger_franka --help    # every flag and its default
+python -m franka_pick.dagger_franka                   # b = 0.9, T = 200, lr = 1e-4, e = 0.05
+python franka_pick/dagger_franka.py                   # the same, run as a file
+python -m franka_pick.dagger_franka --beta-base 0.3   # the report's b, which learns far less here
+python -m franka_pick.dagger_franka --variant sort --models-dir models/franka_sort --data-dir data/franka_sort
+python -m franka_pick.dagger_franka --help            # every flag and its default
 """
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+if not __package__:  # run as a file: import the project from the repository root, not this folder
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
 from dataclasses import dataclass
-from typing import Any
 
-from common.checkpoint import CheckpointError
-from common.cli import arg, guarded, new_default, parse_config
-from common.dagger import DaggerConfig, run_dagger
-from common.dataset import DatasetError
-from franka_pick.env import GOAL_MODES, TASKS
+from common.cli import arg, new_default
+from common.dagger import DaggerConfig, dagger_main
+from common.task import TaskKwargs
+from franka_pick.env import GOAL_MODES, VARIANTS
 from franka_pick.task import TASK
-
-PROG = "python -m franka_pick.dagger_franka"
 
 
 @dataclass
@@ -32,35 +35,41 @@ class Config(DaggerConfig):
     val_episodes: int = new_default(DaggerConfig, "val_episodes", 100)
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")
-    task: str = arg("pick", "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal", choices=TASKS)
-    goal: str = arg("fixed", "fixed: the goal at (0.2, 0); random: a new goal on the table each episode (pick only)",
-                    choices=GOAL_MODES)
+    variant: str = arg(
+        "pick", "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal", choices=VARIANTS
+    )
+    goal_mode: str = arg(
+        "fixed",
+        "fixed: the goal at (0.2, 0); random: a new goal on the table each episode (pick only)",
+        choices=GOAL_MODES,
+    )
     obj_range: float = arg(0.15, "the cube starts at 0 <= x <= range, -range <= y <= range (metres)")
     distance_threshold: float = arg(0.05, "e: success when the cube is this close to the goal (metres)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.image_size < 16:
-            raise ValueError(f"--image-size must be >= 16 for the CNN, got {self.image_size}")
-        if self.task not in TASKS:
-            raise ValueError(f"--task must be one of {', '.join(TASKS)}, got {self.task!r}")
-        if self.goal == "random" and self.task != "pick":
-            raise ValueError("--goal random is for --task pick only")
+        if self.goal_mode == "random" and self.variant != "pick":
+            raise ValueError("--goal-mode random is for --variant pick only")
         if not 0 <= self.obj_range <= 0.2:
             raise ValueError(f"--obj-range must be in [0, 0.2] metres, got {self.obj_range}")
         if self.distance_threshold <= 0:
             raise ValueError(f"--distance-threshold must be positive, got {self.distance_threshold}")
 
-    def task_kwargs(self) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
-        """The env's image size, start range, success radius, task and goal; the CNN's image size."""
-        env = {"image_size": self.image_size, "obj_range": self.obj_range,
-               "distance_threshold": self.distance_threshold, "task": self.task, "goal": self.goal}
-        return env, {}, {"image_size": self.image_size}
+    def task_kwargs(self) -> TaskKwargs:
+        """The env's image size, start range, success radius, variant and goal mode; the CNN's image size."""
+        env = {
+            "image_size": self.image_size,
+            "obj_range": self.obj_range,
+            "distance_threshold": self.distance_threshold,
+            "variant": self.variant,
+            "goal_mode": self.goal_mode,
+        }
+        return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size})
 
 
 def main() -> None:
-    run_dagger(TASK, parse_config(Config, __doc__.splitlines()[0], prog=PROG))
+    dagger_main(TASK, Config, __doc__.splitlines()[0], prog="python -m franka_pick.dagger_franka")
 
 
 if __name__ == "__main__":
-    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError), PROG)
+    main()

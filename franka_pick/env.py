@@ -10,11 +10,15 @@ in `info` for the expert.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import functools
 import os
 import sys
 import tempfile
 import time
 import xml.etree.ElementTree as ET
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,15 +26,15 @@ import gymnasium as gym
 import numpy as np
 import pybullet as p
 import pybullet_data
-from panda_gym.envs.core import RobotTaskEnv, Task
+from panda_gym.envs.core import Task
 from panda_gym.envs.robots.panda import Panda
 from panda_gym.pybullet import PyBullet
 
-from common.image import to_grayscale
+from common.image import check_env_args, to_grayscale
 
 OBJECT_SIZE = 0.04
 DEFAULT_GOAL = (0.2, 0.0, OBJECT_SIZE / 2)
-TASKS = ("pick", "sort")
+VARIANTS = ("pick", "sort")
 GOAL_MODES = ("fixed", "random")
 # Where a random goal's centre is drawn (x, y ranges, metres): its square stays on the table and in
 # view, and a start closer than MIN_START_TO_GOAL is drawn again, so no episode begins solved.
@@ -103,6 +107,17 @@ class Camera:
         # above the table), the far one still beyond the floor's edge.
         return tuple(p.computeProjectionMatrixFOV(fov=self.fov, aspect=1.0, nearVal=0.05, farVal=10.0))
 
+    def light_direction(self) -> tuple[float, ...]:
+        """Light from the camera: every face it sees is about equally bright, so the cube's sides do
+        not darken to the goal's gray (with PyBullet's default light they did: 87 against 80)."""
+        return tuple(self.eye() - np.array(self.target))
+
+
+# A wide view from the front-left that shows the whole arm, the start range and the goal: for videos
+# a person watches, where the policy's camera, behind the goal, shows the arm mostly from its hand.
+OVERVIEW_CAMERA = Camera(target=(-0.15, 0.0, 0.15), distance=1.1, yaw=40.0, pitch=-30.0, fov=45.0)
+RENDER_VIEWS = ("policy", "overview", "both")
+
 
 def write_low_poly_urdf(folder: str) -> str:
     """Write a copy of pybullet_data's Panda URDF whose visual shapes are its collision meshes.
@@ -136,6 +151,25 @@ def write_low_poly_urdf(folder: str) -> str:
     return path
 
 
+@contextlib.contextmanager
+def _native_stdout_to_stderr() -> Iterator[None]:
+    """Send what C code prints on stdout to stderr meanwhile: PyBullet prints its start-up banner there."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        _libc().fflush(None)  # C's stdout buffer still holds the banner when stdout is a pipe or file
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+@functools.cache
+def _libc() -> ctypes.CDLL:
+    return ctypes.CDLL(None)
+
+
 class LowPolyPanda(Panda):
     """panda-gym's Panda (same joints, control and dynamics) drawn with its collision meshes."""
 
@@ -150,8 +184,8 @@ class LowPolyPanda(Panda):
             client.changeVisualShape(body, link, rgbaColor=rgba, specularColor=(0.0, 0.0, 0.0))
 
 
-class PickTask(Task):
-    """An object to bring onto its goal on the table.
+class PickScene(Task):
+    """An object to bring onto its goal on the table (a panda-gym Task: the scene's bodies and goals).
 
     In "pick" the object is always the cube and its goal `goal`. In "sort" each episode draws a
     cube or a sphere of the same colour and width, with a goal for each shape (SORT_GOALS), both
@@ -161,9 +195,9 @@ class PickTask(Task):
         sim: the simulation.
         obj_range: the object starts uniformly at 0 <= x <= obj_range, -obj_range <= y <= obj_range.
         distance_threshold: success when the object's centre is closer than this to its goal.
-        goal: the pick task's goal (x, y, z); z is the object centre's height when it rests on the table.
-        task: "pick" or "sort".
-        goal_mode: "fixed", or "random": the pick task's goal is drawn on the table every episode.
+        goal: the pick variant's goal (x, y, z); z is the object centre's height when it rests on the table.
+        variant: "pick" or "sort".
+        goal_mode: "fixed", or "random": the pick variant's goal is drawn on the table every episode.
     """
 
     def __init__(
@@ -172,20 +206,20 @@ class PickTask(Task):
         obj_range: float = 0.15,
         distance_threshold: float = 0.05,
         goal: tuple[float, float, float] = DEFAULT_GOAL,
-        task: str = "pick",
+        variant: str = "pick",
         goal_mode: str = "fixed",
     ) -> None:
         super().__init__(sim)
-        if task not in TASKS:
-            raise ValueError(f"task must be one of {', '.join(TASKS)}, got {task!r}")
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
         if goal_mode not in GOAL_MODES:
-            raise ValueError(f"goal must be one of {', '.join(GOAL_MODES)}, got {goal_mode!r}")
-        if goal_mode == "random" and task != "pick":
-            raise ValueError("a random goal is for the pick task only")
+            raise ValueError(f"goal_mode must be one of {', '.join(GOAL_MODES)}, got {goal_mode!r}")
+        if goal_mode == "random" and variant != "pick":
+            raise ValueError("a random goal is for the pick variant only")
         self.random_goal = goal_mode == "random"
         self.obj_range = float(obj_range)
         self.distance_threshold = float(distance_threshold)
-        self.goals = {"cube": tuple(goal)} if task == "pick" else dict(SORT_GOALS)
+        self.goals = {"cube": tuple(goal)} if variant == "pick" else dict(SORT_GOALS)
         self.shape = "cube"
         self.goal = np.array(self.goals[self.shape], dtype=np.float64)
         with self.sim.no_rendering():
@@ -273,16 +307,15 @@ class PickTask(Task):
     def compute_reward(
         self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: dict[str, Any] | None = None
     ) -> np.ndarray:
-        """panda-gym's sparse reward: 0 on success, -1 otherwise."""
+        """panda-gym's sparse reward: 0 on success, -1 otherwise (FrankaPickEnv.step gives the same)."""
         return self.is_success(achieved_goal, desired_goal).astype(np.float32) - 1.0
 
 
-class FrankaPickEnv(RobotTaskEnv):
+class FrankaPickEnv(gym.Env):
     """Pick the cube and put it on the goal square, seen through a fixed grayscale camera.
 
-    RobotTaskEnv.__init__ is not called: it builds a Dict space of state vectors from a first
-    reset. This class sets the attributes that the inherited methods use (close; save_state and
-    restore_state within one episode, as reset makes a new cube) and replaces reset, step and render.
+    Built like panda-gym's RobotTaskEnv from a robot and a task (here `PickScene`, `self.scene`),
+    but with image observations instead of its Dict of state vectors.
 
     Args:
         image_size: side of the square observation image, in pixels.
@@ -292,9 +325,11 @@ class FrankaPickEnv(RobotTaskEnv):
         render_mode: None, "rgb_array" (render() returns a `render_size` RGB frame) or "human"
             (the PyBullet GUI; needs a display).
         render_size: side of the frames render() returns.
-        camera: the fixed camera of both the observation and render().
-        task: "pick" (the cube to the goal) or "sort" (a cube or a sphere, each to its own goal).
-        goal: "fixed" (DEFAULT_GOAL), or "random": the pick task's goal square is drawn anew each episode.
+        camera: the fixed camera of the observation.
+        render_view: what render() shows: "policy" (the observation's camera), "overview"
+            (OVERVIEW_CAMERA, the whole arm, object and goal) or "both" side by side.
+        variant: "pick" (the cube to the goal) or "sort" (a cube or a sphere, each to its own goal).
+        goal_mode: "fixed" (DEFAULT_GOAL), or "random": the pick variant's goal square is drawn anew each episode.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
@@ -308,34 +343,32 @@ class FrankaPickEnv(RobotTaskEnv):
         render_mode: str | None = None,
         render_size: int = 256,
         camera: Camera | None = None,
-        task: str = "pick",
-        goal: str = "fixed",
+        render_view: str = "policy",
+        variant: str = "pick",
+        goal_mode: str = "fixed",
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
-        if image_size < 16:
-            raise ValueError(f"image_size must be at least 16, got {image_size}")
-        if render_mode == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
-            # Without an X server PyBullet's GUI does not fail: it ends the whole process.
-            raise RuntimeError("render_mode='human' opens the PyBullet GUI, which needs a display; DISPLAY is not set")
+        # PyBullet's GUI needs an X server; without one it does not fail but ends the whole process.
+        check_env_args(self.metadata["render_modes"], render_mode, image_size, ("DISPLAY",))
+        if render_view not in RENDER_VIEWS:
+            raise ValueError(f"render_view must be one of {', '.join(RENDER_VIEWS)}, got {render_view!r}")
         self.image_size = int(image_size)
         self.max_steps = int(max_steps)
         self.render_size = int(render_size)
         self.camera = camera or Camera()
+        self.render_view = render_view
         # PyBullet's GUI only for a window; otherwise DIRECT with the CPU (Tiny) renderer.
-        self.sim = PyBullet(render_mode="human" if render_mode == "human" else "rgb_array", renderer="Tiny")
+        with _native_stdout_to_stderr():
+            self.sim = PyBullet(render_mode="human" if render_mode == "human" else "rgb_array", renderer="Tiny")
         self.render_mode = render_mode
         self.robot = LowPolyPanda(self.sim, block_gripper=False, base_position=np.array(ROBOT_BASE), control_type="ee")
-        self.task = PickTask(
-            self.sim, obj_range=obj_range, distance_threshold=distance_threshold, task=task, goal_mode=goal
+        self.scene = PickScene(
+            self.sim, obj_range=obj_range, distance_threshold=distance_threshold, variant=variant, goal_mode=goal_mode
         )
-        self.compute_reward = self.task.compute_reward
-        self._saved_goal: dict[int, np.ndarray] = {}
-        self._view = self.camera.view_matrix()
-        self._projection = self.camera.projection_matrix()
-        # Lit from the camera, every face it sees is about equally bright, so the cube's sides do
-        # not darken to the goal's gray (with PyBullet's default light they did: 87 against 80).
-        self._light = tuple(self.camera.eye() - np.array(self.camera.target))
+        # getCameraImage's arguments, computed once per camera.
+        self._views = {
+            name: (cam.view_matrix(), cam.projection_matrix(), cam.light_direction())
+            for name, cam in (("policy", self.camera), ("overview", OVERVIEW_CAMERA))
+        }
         if render_mode == "human":
             self.sim.place_visualizer(
                 np.array(self.camera.target), self.camera.distance, self.camera.yaw, self.camera.pitch
@@ -347,7 +380,7 @@ class FrankaPickEnv(RobotTaskEnv):
     @property
     def distance_threshold(self) -> float:
         """Success radius around the goal, metres."""
-        return self.task.distance_threshold
+        return self.scene.distance_threshold
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -363,12 +396,12 @@ class FrankaPickEnv(RobotTaskEnv):
             (observation, info).
         """
         gym.Env.reset(self, seed=seed)
-        # The task draws from the env's generator: RobotTaskEnv.reset gives it fresh entropy on
-        # an unseeded reset, which would make episodes after the first irreproducible.
-        self.task.np_random = self.np_random
+        # The scene draws from the env's generator: panda-gym's RobotTaskEnv.reset gives it fresh
+        # entropy on an unseeded reset, which would make episodes after the first irreproducible.
+        self.scene.np_random = self.np_random
         with self.sim.no_rendering():
             self.robot.reset()
-            self.task.reset((options or {}).get("object_xy"), (options or {}).get("shape"))
+            self.scene.reset((options or {}).get("object_xy"), (options or {}).get("shape"))
         self._steps = 0
         return self._get_obs(), self._info()
 
@@ -398,7 +431,7 @@ class FrankaPickEnv(RobotTaskEnv):
 
     def _info(self) -> dict[str, Any]:
         obj = self.sim.get_base_position("object")
-        goal = self.task.get_goal()
+        goal = self.scene.get_goal()
         distance = float(np.linalg.norm(obj - goal))
         return {
             "ee": self.robot.get_ee_position(),
@@ -407,8 +440,8 @@ class FrankaPickEnv(RobotTaskEnv):
             "goal": goal,
             "distance": distance,
             "grasp": self._grasped(),
-            "shape": self.task.shape,
-            "success": distance < self.task.distance_threshold,
+            "shape": self.scene.shape,
+            "success": distance < self.scene.distance_threshold,
         }
 
     def _grasped(self) -> bool:
@@ -420,30 +453,38 @@ class FrankaPickEnv(RobotTaskEnv):
             for finger in self.robot.fingers_indices
         )
 
-    def _camera_image(self, size: int) -> np.ndarray:
-        """The fixed camera's RGB image (size, size, 3)."""
+    def _camera_image(self, size: int, view: str = "policy") -> np.ndarray:
+        """The RGB image (size, size, 3) of the policy's camera or of the overview camera."""
+        view_matrix, projection, light = self._views[view]
         # No shadows and no segmentation mask: both cost render time and the observation needs neither.
         _, _, rgba, _, _ = self.sim.physics_client.getCameraImage(
             size,
             size,
-            viewMatrix=self._view,
-            projectionMatrix=self._projection,
-            lightDirection=self._light,
+            viewMatrix=view_matrix,
+            projectionMatrix=projection,
+            lightDirection=light,
             shadow=0,
             flags=p.ER_NO_SEGMENTATION_MASK,
             renderer=p.ER_TINY_RENDERER,
         )
         return np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[..., :3]
 
+    def close(self) -> None:
+        self.sim.close()
+
     def _get_obs(self) -> np.ndarray:
         return to_grayscale(self._camera_image(self.image_size))
 
     def render(self) -> np.ndarray | None:
-        """rgb_array: the camera's RGB frame (render_size, render_size, 3). human: keep the GUI at real time."""
+        """rgb_array: the render_view's RGB frame, (render_size, render_size, 3), twice as wide for "both".
+
+        human: keep the GUI at real time.
+        """
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode")
             return None
         if self.render_mode == "rgb_array":
-            return self._camera_image(self.render_size)
+            views = ("policy", "overview") if self.render_view == "both" else (self.render_view,)
+            return np.concatenate([self._camera_image(self.render_size, v) for v in views], axis=1)
         time.sleep(self.sim.dt)
         return None

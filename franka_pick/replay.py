@@ -1,17 +1,25 @@
 """Replay a trained franka_pick policy, acting from camera images only.
 
-    python -m franka_pick.replay models/franka_pick/pretrained.pth --episodes 15 --seed 0 --plot errors.png
-    python -m franka_pick.replay models/franka_pick/pretrained.pth --goal random --episodes 200   # new goals
+python -m franka_pick.replay models/franka_pick/pretrained.pth --episodes 15 --seed 0 --plot errors.png
+python franka_pick/replay.py models/franka_pick/pretrained.pth   # the same, run as a file
+python -m franka_pick.replay models/franka_pick/pretrained.pth --video run.gif --video-camera both
+python -m franka_pick.replay models/franka_pick/pretrained.pth --goal-mode random --episodes 200   # new goals
 """
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+if not __package__:  # run as a file: import the project from the repository root, not this folder
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from dataclasses import dataclass
 from typing import Any
 
 from common.cli import arg
 from common.replay import ReplayConfig, replay_main
-from franka_pick.env import GOAL_MODES
+from franka_pick.env import GOAL_MODES, RENDER_VIEWS
 from franka_pick.task import TASK
 
 
@@ -19,11 +27,22 @@ from franka_pick.task import TASK
 class Config(ReplayConfig):
     """Replay a franka_pick checkpoint."""
 
-    goal: str = arg("", "goal to replay with instead of the checkpoint's: fixed or random", choices=("", *GOAL_MODES))
+    goal_mode: str = arg(
+        "", "goal to replay with instead of the checkpoint's: fixed or random", choices=("", *GOAL_MODES)
+    )
+    video_camera: str = arg(
+        "policy",
+        "what --video records: the policy's own camera, an overview of the arm, object and goal, or both side by side",
+        choices=RENDER_VIEWS,
+    )
 
     def env_overrides(self) -> dict[str, Any]:
-        return {"goal": self.goal} if self.goal else {}
+        return {"render_view": self.video_camera, **({"goal_mode": self.goal_mode} if self.goal_mode else {})}
+
+
+def main() -> None:
+    replay_main(TASK, __doc__.splitlines()[0], prog="python -m franka_pick.replay", config=Config)
 
 
 if __name__ == "__main__":
-    replay_main(TASK, __doc__.splitlines()[0], prog="python -m franka_pick.replay", config=Config)
+    main()

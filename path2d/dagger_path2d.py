@@ -1,24 +1,28 @@
 """Train a CNN to drive the 2D robot from pixels with DAgger, taught by the potential-field expert.
 
     python -m path2d.dagger_path2d                  # the report's settings: b = 0.9, T = 100, lr = 1e-4
-    python -m path2d.dagger_path2d --layout random  # new squares and goal every episode
+    python path2d/dagger_path2d.py                  # the same, run as a file
+    python -m path2d.dagger_path2d --layout-mode random --field --models-dir models/path2d_random \
+        --data-dir data/path2d_random               # new squares and goal every episode
     python -m path2d.dagger_path2d --help           # every flag and its default
 """
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+if not __package__:  # run as a file: import the project from the repository root, not this folder
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
 from dataclasses import dataclass
-from typing import Any
 
-from common.checkpoint import CheckpointError
-from common.cli import arg, guarded, new_default, parse_config
-from common.dagger import DaggerConfig, run_dagger
-from common.dataset import DatasetError
-from path2d.env import LAYOUTS
+from common.cli import arg, new_default
+from common.dagger import DaggerConfig, dagger_main
+from common.task import TaskKwargs
 from path2d.expert import FORMULAS
+from path2d.layout import LAYOUT_MODES
 from path2d.task import TASK
-
-PROG = "python -m path2d.dagger_path2d"
 
 
 @dataclass
@@ -32,32 +36,41 @@ class Config(DaggerConfig):
     kp2: float = arg(2.0, "expert obstacle gain")
     obstacle_clip: float = arg(150.0, "expert clip of the summed obstacle term")
     d: float = arg(20.0, "expert obstacle influence distance, world pixels")
-    layout: str = arg("fixed", "world: the report's fixed layout, or random squares and goal each episode",
-                      choices=LAYOUTS)
+    layout_mode: str = arg(
+        "fixed", "world: the report's fixed layout, or random squares and goal each episode", choices=LAYOUT_MODES
+    )
     batch_norm: bool = arg(False, "batch normalisation in the CNN (helps it learn many different worlds)")
-    field: bool = arg(False, "a CNN that computes an action per place and reads it at the robot (common.model."
-                             "FieldPolicy): it carries over to unseen random layouts")
+    field: bool = arg(
+        False,
+        "a CNN that computes an action per place and reads it at the robot (common.model.FieldPolicy): "
+        "it carries over to unseen random layouts",
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.image_size < 16:
-            raise ValueError(f"--image-size must be >= 16 for the CNN, got {self.image_size}")
         if self.field and self.batch_norm:
             raise ValueError("--batch-norm is for the ImagePolicy; the --field CNN always normalises")
         if self.d <= 0 or self.obstacle_clip <= 0:
             raise ValueError("--d and --obstacle-clip must be positive")
 
-    def task_kwargs(self) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
-        """The env's image size and layout; the expert's field; the CNN's size and normalisation."""
-        env = {"image_size": self.image_size, "layout": self.layout}
-        expert = {"formula": self.formula, "kp1": self.kp1, "kp2": self.kp2, "obstacle_clip": self.obstacle_clip,
-                  "d": self.d}
-        return env, expert, {"image_size": self.image_size, "batch_norm": self.batch_norm, "field": self.field}
+    def task_kwargs(self) -> TaskKwargs:
+        """The env's image size and layout mode; the expert's field; the CNN's size and normalisation."""
+        return TaskKwargs(
+            env={"image_size": self.image_size, "layout_mode": self.layout_mode},
+            expert={
+                "formula": self.formula,
+                "kp1": self.kp1,
+                "kp2": self.kp2,
+                "obstacle_clip": self.obstacle_clip,
+                "d": self.d,
+            },
+            policy={"image_size": self.image_size, "batch_norm": self.batch_norm, "field": self.field},
+        )
 
 
 def main() -> None:
-    run_dagger(TASK, parse_config(Config, __doc__.splitlines()[0], prog=PROG))
+    dagger_main(TASK, Config, __doc__.splitlines()[0], prog="python -m path2d.dagger_path2d")
 
 
 if __name__ == "__main__":
-    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError), PROG)
+    main()

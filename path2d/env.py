@@ -9,63 +9,19 @@ state, the layout included, travels in `info` for the expert.
 from __future__ import annotations
 
 import math
-import os
-import sys
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from common.image import to_grayscale
+from common.image import check_env_args, to_grayscale
 from path2d.geodesic import GRID_CELL, geodesic_field
-
-# A 200-pixel world keeps the report's distances meaningful: an obstacle (30) is 1.5 times the
-# influence distance d = 20, and the success tolerance (10) is half the goal circle's radius.
-WORLD_SIZE = 200.0
-BORDER = 8.0
-# Figure 1 of the report scaled from its 388-pixel image, with the middle square moved so that
-# the gap between the first two is 2.6 robot diameters wide, not 1.3: (x, y, width, height).
-DEFAULT_OBSTACLES = ((18.0, 18.0, 30.0, 30.0), (74.0, 66.0, 30.0, 30.0), (100.0, 140.0, 30.0, 30.0))
-DEFAULT_GOAL = (162.0, 80.0)
-GOAL_RADIUS = 20.0
-LAYOUTS = ("fixed", "random")
-# A random layout: 1 to 4 squares, each 16 to 36 wide (the fixed squares are 30), anywhere inside
-# the border, and a goal whose circle keeps one step (4) clear of every surface, so that in the
-# image it never merges with a square.
-RANDOM_OBSTACLE_COUNT = (1, 4)
-RANDOM_OBSTACLE_SIZE = (16.0, 36.0)
-GOAL_CLEARANCE = 4.0
+from path2d.layout import GOAL_RADIUS, LAYOUT_MODES, Layout, closest_point, draw_random_layout
 
 WHITE = (255, 255, 255)
 BLUE = (0, 0, 255)
 BLACK = (0, 0, 0)
 RED = (255, 0, 0)
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Where the walls, obstacles and goal are. Rectangles are (x, y, width, height)."""
-
-    obstacles: tuple[tuple[float, float, float, float], ...] = DEFAULT_OBSTACLES
-    goal: tuple[float, float] = DEFAULT_GOAL
-    world_size: float = WORLD_SIZE
-    border: float = BORDER
-
-    def walls(self) -> tuple[tuple[float, float, float, float], ...]:
-        """The border as four rectangles (top, bottom, left, right)."""
-        s, b = self.world_size, self.border
-        return ((0.0, 0.0, s, b), (0.0, s - b, s, b), (0.0, 0.0, b, s), (s - b, 0.0, b, s))
-
-    def solids(self) -> tuple[tuple[float, float, float, float], ...]:
-        """Everything the robot may not touch: walls then obstacles."""
-        return self.walls() + tuple(self.obstacles)
-
-
-def closest_point(rect: tuple[float, float, float, float], p: np.ndarray) -> np.ndarray:
-    """The point of rectangle `rect` closest to `p` (p itself when inside)."""
-    x, y, w, h = rect
-    return np.array([min(max(p[0], x), x + w), min(max(p[1], y), y + h)])
 
 
 class Path2DEnv(gym.Env):
@@ -81,9 +37,9 @@ class Path2DEnv(gym.Env):
         start_clearance: starts keep this gap between the robot's edge and every wall and
             obstacle (default: one step at top speed), so no episode begins already touching.
         render_mode: None, "rgb_array" or "human".
-        layout: "fixed" (the report's layout in every episode) or "random" (squares and goal drawn
-            at every reset, redrawn until a path leads from the start to the goal); `self.layout`
-            is the current one.
+        layout_mode: "fixed" (the report's layout in every episode) or "random" (squares and goal
+            drawn at every reset, redrawn until a path leads from the start to the goal); the
+            current `Layout` is `self.layout` and `info["layout"]`.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
@@ -98,17 +54,12 @@ class Path2DEnv(gym.Env):
         min_start_distance: float = 30.0,
         start_clearance: float = 4.0,
         render_mode: str | None = None,
-        layout: str = "fixed",
+        layout_mode: str = "fixed",
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
-        if image_size < 16:
-            raise ValueError(f"image_size must be at least 16, got {image_size}")
-        if layout not in LAYOUTS:
-            raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
-        display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
-        if render_mode == "human" and sys.platform.startswith("linux") and not display:
-            raise RuntimeError("render_mode='human' opens a window, which needs a display; DISPLAY is not set")
+        # pygame's SDL draws windows on X11 and on Wayland.
+        check_env_args(self.metadata["render_modes"], render_mode, image_size, ("DISPLAY", "WAYLAND_DISPLAY"))
+        if layout_mode not in LAYOUT_MODES:
+            raise ValueError(f"layout_mode must be one of {LAYOUT_MODES}, got {layout_mode!r}")
         self.image_size = int(image_size)
         self.max_speed = float(max_speed)
         self.max_steps = int(max_steps)
@@ -117,7 +68,7 @@ class Path2DEnv(gym.Env):
         self.min_start_distance = float(min_start_distance)
         self.start_clearance = float(start_clearance)
         self.render_mode = render_mode
-        self.layout_kind = layout
+        self.layout_mode = layout_mode
         self.layout = Layout()
         self.observation_space = gym.spaces.Box(0, 255, (1, self.image_size, self.image_size), np.uint8)
         self.action_space = gym.spaces.Box(-self.max_speed, self.max_speed, (2,), np.float32)
@@ -146,8 +97,10 @@ class Path2DEnv(gym.Env):
         super().reset(seed=seed)
         self._redraws = 0
         while True:
-            if self.layout_kind == "random":
-                self._draw_layout()
+            if self.layout_mode == "random":
+                self.layout, discarded = draw_random_layout(self.np_random)
+                self._goal = np.array(self.layout.goal, dtype=np.float64)
+                self._redraws += discarded
             if options and "start" in options:
                 self._robot = np.asarray(options["start"], dtype=np.float64).copy()
                 if self.collides(self._robot):
@@ -155,7 +108,7 @@ class Path2DEnv(gym.Env):
             else:
                 self._robot = self._sample_start()
             # Every start of the fixed layout has a path; random squares may wall a start off.
-            if self.layout_kind == "fixed" or self._reaches_goal(self._robot):
+            if self.layout_mode == "fixed" or self._reaches_goal(self._robot):
                 break
             self._redraws += 1
         self._heading = float(self.np_random.uniform(-math.pi, math.pi))
@@ -211,22 +164,6 @@ class Path2DEnv(gym.Env):
             if not self.collides(p, self.start_clearance) and np.linalg.norm(p - self._goal) >= self.min_start_distance:
                 return p
 
-    def _draw_layout(self) -> None:
-        """Draw squares and a goal until the goal circle keeps clear of every surface."""
-        low, high = RANDOM_OBSTACLE_SIZE
-        reach = GOAL_RADIUS + GOAL_CLEARANCE
-        while True:
-            n = int(self.np_random.integers(RANDOM_OBSTACLE_COUNT[0], RANDOM_OBSTACLE_COUNT[1] + 1))
-            sizes = self.np_random.uniform(low, high, size=n)
-            corners = self.np_random.uniform(BORDER, WORLD_SIZE - BORDER - sizes[:, None], size=(n, 2))
-            obstacles = tuple((x, y, s, s) for (x, y), s in zip(corners.tolist(), sizes.tolist(), strict=True))
-            goal = self.np_random.uniform(BORDER + reach, WORLD_SIZE - BORDER - reach, size=2)
-            if all(np.linalg.norm(goal - closest_point(rect, goal)) >= reach for rect in obstacles):
-                break
-            self._redraws += 1
-        self.layout = Layout(obstacles, tuple(goal.tolist()))
-        self._goal = np.array(self.layout.goal, dtype=np.float64)
-
     def _info(self, collision: bool = False, success: bool = False) -> dict[str, Any]:
         return {
             "robot": self._robot.copy(),
@@ -249,9 +186,6 @@ class Path2DEnv(gym.Env):
         return pygame.surfarray.array3d(self._canvas).transpose(1, 0, 2)
 
     def _draw_canvas(self, size: int) -> None:
-        if self.render_mode != "human":  # headless unless a window was asked for
-            os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-        os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
         import pygame
 
         if self._canvas is None or self._canvas.get_width() != size:
@@ -292,7 +226,6 @@ class Path2DEnv(gym.Env):
         import pygame
 
         if self._window is None:
-            pygame.init()
             pygame.display.init()
             self._window = pygame.display.set_mode((256, 256))
             self._clock = pygame.time.Clock()

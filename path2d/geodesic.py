@@ -10,12 +10,10 @@ from __future__ import annotations
 import functools
 import heapq
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:  # env.py imports this module
-    from path2d.env import Layout
+from path2d.layout import Layout
 
 GRID_CELL = 2.0
 # Moves closer than this to a surface cost more, so paths keep clear of faces where there is room.

@@ -7,8 +7,9 @@ from torch import nn
 from common.model import FieldPolicy, ImagePolicy
 
 
-def build_policy(image_size: int = 64, max_speed: float = 4.0, batch_norm: bool = False,
-                 field: bool = False) -> nn.Module:
+def build_policy(
+    image_size: int = 64, max_speed: float = 4.0, batch_norm: bool = False, field: bool = False
+) -> nn.Module:
     """CNN for path2d.
 
     Args:

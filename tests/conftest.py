@@ -1,8 +1,5 @@
 import os
-import sys
-from pathlib import Path
 
+# Headless: pygame must never try to open a window or an audio device in the tests.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))

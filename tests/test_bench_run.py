@@ -3,14 +3,14 @@ from dataclasses import asdict
 
 import pytest
 
-from bench import run
+from bench import cache, probes, report, run, stats
 from common.rollout import Episode
 from franka_pick.dagger_franka import Config as FrankaConfig
 from path2d.dagger_path2d import Config as Path2DConfig
 
 
 def _settings(cfg):
-    return {k: v for k, v in asdict(cfg).items() if k not in run.NOT_SETTINGS}
+    return {k: v for k, v in asdict(cfg).items() if k not in cache.NOT_SETTINGS}
 
 
 @pytest.mark.parametrize(("name", "config"), [("path2d", Path2DConfig), ("franka_pick", FrankaConfig)])
@@ -21,46 +21,39 @@ def test_runs_start_from_the_task_scripts_defaults(name, config):
     assert quick.iterations == run.QUICK_TRAINING["iterations"] and quick.lr == config().lr
 
 
-def test_training_configs_hand_their_settings_to_env_expert_and_policy():
-    env, expert, policy = Path2DConfig(layout="random", batch_norm=True).task_kwargs()
-    assert env == {"image_size": 64, "layout": "random"}
-    assert policy == {"image_size": 64, "batch_norm": True, "field": False}
-    assert expert == {"formula": "robust", "kp1": 1.0, "kp2": 2.0, "obstacle_clip": 150.0, "d": 20.0}
-    env, expert, _ = FrankaConfig(task="sort").task_kwargs()
-    assert env == {"image_size": 64, "obj_range": 0.15, "distance_threshold": 0.05, "task": "sort", "goal": "fixed"}
-    assert expert == {}
-
-
 def _episode(success, ever, at_end):
-    return Episode(0, success, 0.0, 10, "success" if success else "timeout", ever={"grasp": ever},
-                   at_end={"grasp": at_end})
+    return Episode(
+        0, success, 0.0, 10, "success" if success else "timeout", ever={"grasp": ever}, at_end={"grasp": at_end}
+    )
 
 
 def test_early_release_is_a_failed_episode_that_let_go_of_a_grasped_cube():
-    assert run.early_release(_episode(False, True, False))
-    assert not run.early_release(_episode(False, True, True))  # still held when the time ran out
-    assert not run.early_release(_episode(True, True, False))  # released on the goal
-    assert not run.early_release(_episode(False, False, False))  # never grasped
-    stats = run.describe([_episode(False, True, False), _episode(True, True, False), _episode(False, False, False)])
+    assert probes.early_release(_episode(False, True, False))
+    assert not probes.early_release(_episode(False, True, True))  # still held when the time ran out
+    assert not probes.early_release(_episode(True, True, False))  # released on the goal
+    assert not probes.early_release(_episode(False, False, False))  # never grasped
+    stats = probes.describe([_episode(False, True, False), _episode(True, True, False), _episode(False, False, False)])
     assert (stats["successes"], stats["grasps"], stats["early_releases"], stats["mean_time_to_goal"]) == (1, 2, 1, 10)
 
 
 def test_a_resumed_runs_wall_time_says_it_covers_only_the_later_iterations():
-    assert run._wall_time({"wall_seconds": 648.4, "resumed_after_iteration": 0}) == "648 s"
-    assert run._wall_time({"wall_seconds": 648.4, "resumed_after_iteration": None}) == "648 s"  # not recorded
-    assert run._wall_time({"wall_seconds": 433.2, "resumed_after_iteration": 7}) == (
-        "433 s (resumed: iterations after 7 only)")
+    assert report._wall_time({"wall_seconds": 648.4, "resumed_after_iteration": 0}) == "648 s"
+    assert report._wall_time({"wall_seconds": 648.4, "resumed_after_iteration": None}) == "648 s"  # not recorded
+    assert report._wall_time({"wall_seconds": 433.2, "resumed_after_iteration": 7}) == (
+        "433 s (resumed: iterations after 7 only)"
+    )
 
 
 def test_dagger_versus_bc_is_inside_the_noise_unless_it_exceeds_both_spreads():
-    bc = run.across_seeds([{"success_rate": r, "successes": 0, "episodes": 10, "mean_final_error": 0.0}
-                           for r in (0.5, 0.6, 0.7)])
-    close = run.across_seeds([{**s, "success_rate": s["success_rate"] + 0.1} for s in bc["seeds"]])
-    far = run.across_seeds([{**s, "success_rate": s["success_rate"] + 0.3} for s in bc["seeds"]])
-    assert run.versus(close, bc)["inside_noise"] is True
-    assert run.versus(far, bc)["inside_noise"] is False and run.versus(far, bc)["seed_spread"] == pytest.approx(0.2)
-    one = run.across_seeds(bc["seeds"][:1])
-    assert run.versus(one, one)["inside_noise"] is None
+    bc = stats.across_seeds(
+        [{"success_rate": r, "successes": 0, "episodes": 10, "mean_final_error": 0.0} for r in (0.5, 0.6, 0.7)]
+    )
+    close = stats.across_seeds([{**s, "success_rate": s["success_rate"] + 0.1} for s in bc["seeds"]])
+    far = stats.across_seeds([{**s, "success_rate": s["success_rate"] + 0.3} for s in bc["seeds"]])
+    assert stats.versus(close, bc)["inside_noise"] is True
+    assert stats.versus(far, bc)["inside_noise"] is False and stats.versus(far, bc)["seed_spread"] == pytest.approx(0.2)
+    one = stats.across_seeds(bc["seeds"][:1])
+    assert stats.versus(one, one)["inside_noise"] is None
 
 
 def _check_rate(r):
@@ -82,11 +75,25 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_
     results = _quick(tmp_path)
     assert results == {"tasks": {"franka_pick": earlier, "path2d": results["tasks"]["path2d"]}}
     t = results["tasks"]["path2d"]
-    assert t["command"] == f"python -m bench.run --quick --tasks path2d --out {tmp_path / 'out'} " \
-                           f"--work-dir {tmp_path / 'work'}"
+    assert (
+        t["command"] == f"python -m bench.run --quick --tasks path2d --out {tmp_path / 'out'} "
+        f"--work-dir {tmp_path / 'work'}"
+    )
     assert t["machine"]["cpu_count"] >= 1 and t["config"]["test_episodes"] == 6
-    assert set(t) == {"date", "command", "machine", "config", "training_config", "test_seeds", "methods",
-                      "dagger_vs_bc", "curves", "beta_sweep", "costs", "figures"}
+    assert set(t) == {
+        "date",
+        "command",
+        "machine",
+        "config",
+        "training_config",
+        "test_seeds",
+        "methods",
+        "dagger_vs_bc",
+        "curves",
+        "beta_sweep",
+        "costs",
+        "figures",
+    }
     assert t["test_seeds"] == [0, 5]
     methods = t["methods"]
     _check_rate(methods["expert"])
@@ -129,11 +136,18 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_
     assert again["tasks"]["path2d"]["methods"] == methods and again["tasks"]["path2d"]["curves"] == t["curves"]
 
 
-@pytest.mark.parametrize(("text", "message"), [(b"{not json", "is not valid JSON"),
-                                               (b"\xff\xfe", "is not valid JSON"),
-                                               (b'{"date": "x"}', "has no 'tasks' object"),
-                                               (b'{"tasks": {"path2d": 5}}', "has no 'tasks' object"),
-                                               (b"[1]", "has no 'tasks' object")])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (b"{not json", "is not valid JSON"),
+        (b"\xff\xfe", "is not valid JSON"),
+        (b'{"date": "x"}', "is not a results file"),
+        (b'{"tasks": {"path2d": 5}}', "is not a results file"),
+        (b"[1]", "is not a results file"),
+        # An older layout, with one date, command, machine and config for all its tasks.
+        (b'{"date": "2026-12-13", "tasks": {"path2d": {"methods": {}}}}', "is not a results file"),
+    ],
+)
 def test_a_results_file_it_cannot_read_stops_the_run_and_is_left_unchanged(tmp_path, text, message):
     (tmp_path / "results.json").write_bytes(text)
     with pytest.raises(ValueError, match=message) as error:
@@ -143,11 +157,8 @@ def test_a_results_file_it_cannot_read_stops_the_run_and_is_left_unchanged(tmp_p
     assert not (tmp_path / "work").exists()  # it stopped before training anything
 
 
-def test_an_older_results_file_gives_each_task_its_own_date_and_command(tmp_path):
-    shared = {"date": "2026-12-13", "command": "python -m bench.run", "machine": {"cpu_count": 2}, "config": {}}
-    (tmp_path / "results.json").write_text(json.dumps({**shared, "tasks": {"path2d": {"methods": {}}}}))
-    assert run.read_results(tmp_path / "results.json") == {"tasks": {"path2d": {**shared, "methods": {}}}}
-    assert run.read_results(tmp_path / "absent.json") == {"tasks": {}}
+def test_without_a_results_file_there_are_no_tasks_yet(tmp_path):
+    assert report.read_results(tmp_path / "results.json") == {"tasks": {}}
 
 
 def test_each_task_is_measured_once():

@@ -45,8 +45,17 @@ def test_missing_and_corrupt_checkpoints(tmp_path):
 def test_help_shows_every_flag_with_its_default():
     out = _run("path2d.dagger_path2d", "--help")
     assert out.returncode == 0
-    for flag in ("--iterations", "--steps-per-iter", "--beta-base", "--mixing", "--lr", "--seed",
-                 "--models-dir", "--data-dir", "--device"):
+    for flag in (
+        "--iterations",
+        "--steps-per-iter",
+        "--beta-base",
+        "--mixing",
+        "--lr",
+        "--seed",
+        "--models-dir",
+        "--data-dir",
+        "--device",
+    ):
         assert flag in out.stdout
     assert "(default: 0.9)" in out.stdout and "(default: models/path2d)" in out.stdout
 
@@ -77,9 +86,25 @@ def test_checkpoints_of_another_task_truncated_or_mismatched(tmp_path):
 
 
 def _tiny_run(tmp_path, *extra):
-    return _run("path2d.dagger_path2d", "--iterations", "1", "--steps-per-iter", "20", "--train-steps", "5",
-                "--val-episodes", "1", "--image-size", "32", "--no-progress", "--models-dir", str(tmp_path / "m"),
-                "--data-dir", str(tmp_path / "d"), *extra)
+    return _run(
+        "path2d.dagger_path2d",
+        "--iterations",
+        "1",
+        "--steps-per-iter",
+        "20",
+        "--train-steps",
+        "5",
+        "--val-episodes",
+        "1",
+        "--image-size",
+        "32",
+        "--no-progress",
+        "--models-dir",
+        str(tmp_path / "m"),
+        "--data-dir",
+        str(tmp_path / "d"),
+        *extra,
+    )
 
 
 def _snapshot(folder):
@@ -95,7 +120,7 @@ def test_corrupt_or_crafted_shard_stops_a_resume_and_changes_nothing(tmp_path):
     assert (_snapshot(tmp_path / "m"), _snapshot(tmp_path / "d")) == before
 
     marker = tmp_path / "ran.txt"
-    crafted = (b"cbuiltins\nexec\n(V" + f"open({str(marker)!r}, 'w').write('x')".encode() + b"\ntR.")
+    crafted = b"cbuiltins\nexec\n(V" + f"open({str(marker)!r}, 'w').write('x')".encode() + b"\ntR."
     shard.write_bytes(crafted)
     _one_line_error(_tiny_run(tmp_path, "--iterations", "2", "--resume"), "iter_001.pkl: not a safe dataset shard")
     assert not marker.exists()

@@ -7,6 +7,7 @@ import torch
 from common.checkpoint import load_checkpoint
 from common.dagger import collect, run_dagger
 from common.dataset import AggregatedDataset
+from franka_pick.dagger_franka import Config as FrankaConfig
 from path2d.dagger_path2d import Config
 from path2d.env import Path2DEnv
 from path2d.task import TASK
@@ -38,7 +39,9 @@ def test_stored_image_and_label_come_from_the_same_state(mixing):
         learner_actions.append(a)
         return a
 
-    images, labels, share = collect(env, expert, learner, 0.5, mixing, 60, np.random.default_rng(0))
+    images, labels, share = collect(
+        env, expert, learner, beta=0.5, mixing=mixing, steps=60, rng=np.random.default_rng(0)
+    )
     # The states shown to the expert, in order: every state but the last one of an ended episode.
     queried = [(obs, info) for obs, info in env.seen if not (info["collision"] or info["success"])]
     assert len(images) == 60 and len(labels) == 60
@@ -51,9 +54,18 @@ def test_stored_image_and_label_come_from_the_same_state(mixing):
 
 
 def _tiny_config(tmp_path, **overrides):
-    kw = dict(iterations=2, steps_per_iter=40, train_steps=15, batch_size=16, val_episodes=2,
-              image_size=32, models_dir=str(tmp_path / "models"), data_dir=str(tmp_path / "data"),
-              progress=False, device="cpu")
+    kw = dict(
+        iterations=2,
+        steps_per_iter=40,
+        train_steps=15,
+        batch_size=16,
+        val_episodes=2,
+        image_size=32,
+        models_dir=str(tmp_path / "models"),
+        data_dir=str(tmp_path / "data"),
+        progress=False,
+        device="cpu",
+    )
     kw.update(overrides)
     return Config(**kw)
 
@@ -75,7 +87,7 @@ def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
     assert lines[1]["dataset_samples"] == 80
     ckpt = load_checkpoint(models / "model_2.pth", "path2d")
     assert ckpt["iteration"] == 2 and ckpt["config"]["iterations"] == 2
-    assert ckpt["env"] == {"image_size": 32, "layout": "fixed"}
+    assert ckpt["env"] == {"image_size": 32, "layout_mode": "fixed"}
     policy = TASK.make_policy(**ckpt["policy"])
     policy.load_state_dict(ckpt["state_dict"])
     assert policy(torch.zeros(1, 1, 32, 32, dtype=torch.uint8)).shape == (1, 2)
@@ -102,3 +114,19 @@ def test_same_seed_gives_the_same_dataset_and_weights(tmp_path):
     wa = load_checkpoint(tmp_path / "a" / "models" / "model_2.pth", "path2d")["state_dict"]
     wb = load_checkpoint(tmp_path / "b" / "models" / "model_2.pth", "path2d")["state_dict"]
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_training_configs_hand_their_settings_to_env_expert_and_policy():
+    kwargs = Config(layout_mode="random", batch_norm=True).task_kwargs()
+    assert kwargs.env == {"image_size": 64, "layout_mode": "random"}
+    assert kwargs.policy == {"image_size": 64, "batch_norm": True, "field": False}
+    assert kwargs.expert == {"formula": "robust", "kp1": 1.0, "kp2": 2.0, "obstacle_clip": 150.0, "d": 20.0}
+    kwargs = FrankaConfig(variant="sort").task_kwargs()
+    assert kwargs.env == {
+        "image_size": 64,
+        "obj_range": 0.15,
+        "distance_threshold": 0.05,
+        "variant": "sort",
+        "goal_mode": "fixed",
+    }
+    assert kwargs.expert == {}

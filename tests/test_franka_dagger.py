@@ -28,8 +28,15 @@ def test_stored_camera_image_and_label_come_from_the_same_state():
     env = _RecordingEnv(image_size=32, max_steps=12)
     env.seen = []
     expert = TASK.make_expert(env)
-    images, labels, _ = collect(env, expert, lambda obs, info: np.array([0.0, 0.0, 1.0, -1.0]), 0.5, "switch", 40,
-                                np.random.default_rng(0))
+    images, labels, _ = collect(
+        env,
+        expert,
+        lambda obs, info: np.array([0.0, 0.0, 1.0, -1.0]),
+        beta=0.5,
+        mixing="switch",
+        steps=40,
+        rng=np.random.default_rng(0),
+    )
     # The states shown to the expert, in order: every state but the last one of an ended episode.
     queried = [(obs, info) for obs, info, ended in env.seen if not ended]
     assert sum(ended for *_, ended in env.seen) >= 2, "the run should span several episodes"
@@ -39,11 +46,22 @@ def test_stored_camera_image_and_label_come_from_the_same_state():
     env.close()
 
 
-@pytest.mark.parametrize(("task", "goal"), [("pick", "fixed"), ("sort", "fixed"), ("pick", "random")])
-def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path, task, goal):
-    cfg = Config(iterations=2, steps_per_iter=30, train_steps=5, batch_size=8, val_episodes=1, image_size=32,
-                 models_dir=str(tmp_path / "m"), data_dir=str(tmp_path / "d"), progress=False, device="cpu",
-                 task=task, goal=goal)
+@pytest.mark.parametrize(("variant", "goal_mode"), [("pick", "fixed"), ("sort", "fixed"), ("pick", "random")])
+def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path, variant, goal_mode):
+    cfg = Config(
+        iterations=2,
+        steps_per_iter=30,
+        train_steps=5,
+        batch_size=8,
+        val_episodes=1,
+        image_size=32,
+        models_dir=str(tmp_path / "m"),
+        data_dir=str(tmp_path / "d"),
+        progress=False,
+        device="cpu",
+        variant=variant,
+        goal_mode=goal_mode,
+    )
     rows = run_dagger(TASK, cfg)
     assert [r["iteration"] for r in rows] == [1, 2] and rows[1]["beta"] == pytest.approx(0.9)
     for name in ("model_1.pth", "model_2.pth", "best.pth", "metrics.jsonl", "run.json"):
@@ -51,10 +69,16 @@ def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path, tas
     assert sorted(p.name for p in (tmp_path / "d").iterdir()) == ["iter_001.pkl", "iter_002.pkl"]
     assert json.loads((tmp_path / "m" / "run.json").read_text())["completed_iterations"] == 2
     policy, ckpt = load_policy(tmp_path / "m" / "model_2.pth", TASK)
-    assert ckpt["env"] == {"image_size": 32, "obj_range": 0.15, "distance_threshold": 0.05, "task": task, "goal": goal}
-    assert ckpt["config"]["task"] == task and policy.head[-1].out_features == 4
+    assert ckpt["env"] == {
+        "image_size": 32,
+        "obj_range": 0.15,
+        "distance_threshold": 0.05,
+        "variant": variant,
+        "goal_mode": goal_mode,
+    }
+    assert ckpt["config"]["variant"] == variant and policy.head[-1].out_features == 4
 
 
 def test_random_goal_is_refused_for_the_sort_task():
     with pytest.raises(ValueError, match="pick"):
-        Config(task="sort", goal="random")
+        Config(variant="sort", goal_mode="random")

@@ -168,7 +168,7 @@ def test_expert_succeeds_on_seeded_episodes(env):
 
 @pytest.fixture(scope="module")
 def sort_env() -> Iterator[FrankaPickEnv]:
-    e = FrankaPickEnv(task="sort")
+    e = FrankaPickEnv(variant="sort")
     yield e
     e.close()
 
@@ -192,8 +192,9 @@ def test_sort_shapes_look_different_at_the_same_place(sort_env):
     row, col = (int(v) for v in project(sort_env, info["object"]))
     window = (slice(None), slice(row - 4, row + 5), slice(col - 4, col + 5))
     assert np.abs(cube[window].astype(int) - sphere[window]).sum() > 200
-    np.testing.assert_array_equal(np.delete(cube[0], np.s_[row - 4 : row + 5], axis=0),
-                                  np.delete(sphere[0], np.s_[row - 4 : row + 5], axis=0))
+    np.testing.assert_array_equal(
+        np.delete(cube[0], np.s_[row - 4 : row + 5], axis=0), np.delete(sphere[0], np.s_[row - 4 : row + 5], axis=0)
+    )
     with pytest.raises(ValueError, match="shape"):
         sort_env.reset(seed=0, options={"shape": "cone"})
 
@@ -211,7 +212,7 @@ def test_expert_sorts_both_shapes(sort_env):
 
 
 def test_random_goal_moves_the_marker_keeps_starts_away_and_is_reproducible():
-    env = FrankaPickEnv(goal="random")
+    env = FrankaPickEnv(goal_mode="random")
     goals = []
     for seed in range(30):
         obs, info = env.reset(seed=seed)
@@ -234,4 +235,4 @@ def test_random_goal_moves_the_marker_keeps_starts_away_and_is_reproducible():
     assert info["success"]
     env.close()
     with pytest.raises(ValueError, match="pick"):
-        FrankaPickEnv(task="sort", goal="random")
+        FrankaPickEnv(variant="sort", goal_mode="random")

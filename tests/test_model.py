@@ -13,8 +13,11 @@ def _images(n: int, size: int = 64) -> torch.Tensor:
     return torch.randint(0, 256, (n, 1, size, size), dtype=torch.uint8, generator=torch.Generator().manual_seed(0))
 
 
-@pytest.mark.parametrize("make", [lambda: ImagePolicy(1, 64, 2, 4.0, batch_norm=True),
-                                  lambda: FieldPolicy(1, 2, 4.0)], ids=["ImagePolicy", "FieldPolicy"])
+@pytest.mark.parametrize(
+    "make",
+    [lambda: ImagePolicy(1, 64, 2, 4.0, batch_norm=True), lambda: FieldPolicy(1, 2, 4.0)],
+    ids=["ImagePolicy", "FieldPolicy"],
+)
 def test_in_eval_mode_each_image_gets_the_same_action_alone_or_in_a_batch(make):
     torch.manual_seed(0)
     policy = make()
@@ -64,8 +67,14 @@ def test_path2d_field_policy_is_rebuilt_from_its_checkpoint_alone(tmp_path):
     policy = build_policy(image_size=64, field=True)
     policy(_images(16))  # train mode: moves the batch norm statistics, which the file must keep
     policy.eval()
-    save_checkpoint(tmp_path / "m.pth", task="path2d", env={"image_size": 64, "layout": "random"}, expert={},
-                    policy={"image_size": 64, "field": True}, state_dict=policy.state_dict())
+    save_checkpoint(
+        tmp_path / "m.pth",
+        task="path2d",
+        env={"image_size": 64, "layout_mode": "random"},
+        expert={},
+        policy={"image_size": 64, "field": True},
+        state_dict=policy.state_dict(),
+    )
     loaded, _ = load_policy(tmp_path / "m.pth", TASK)
     assert isinstance(loaded, FieldPolicy)
     with torch.no_grad():

@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from path2d.env import Layout, Path2DEnv, closest_point
+from path2d.env import Path2DEnv
 from path2d.expert import APFExpert
+from path2d.layout import Layout, closest_point
 
 
 def _drive(env, expert, seed):

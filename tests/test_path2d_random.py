@@ -7,7 +7,9 @@ from gymnasium.utils.env_checker import check_env
 from common.checkpoint import load_checkpoint, load_policy
 from common.model import FieldPolicy
 from path2d import dagger_path2d
-from path2d.env import (
+from path2d.env import Path2DEnv
+from path2d.geodesic import GRID_CELL, geodesic_field
+from path2d.layout import (
     BORDER,
     GOAL_CLEARANCE,
     GOAL_RADIUS,
@@ -15,10 +17,8 @@ from path2d.env import (
     RANDOM_OBSTACLE_SIZE,
     WORLD_SIZE,
     Layout,
-    Path2DEnv,
     closest_point,
 )
-from path2d.geodesic import GRID_CELL, geodesic_field
 from path2d.task import TASK
 
 SEEDS = range(30)
@@ -30,7 +30,7 @@ def _clearance(layout, p):
 
 @pytest.fixture(scope="module")
 def worlds():
-    env = Path2DEnv(layout="random")
+    env = Path2DEnv(layout_mode="random")
     return env, [env.reset(seed=s)[1] for s in SEEDS]
 
 
@@ -62,7 +62,7 @@ def test_path_check_finds_a_start_walled_off_from_the_goal():
 
 
 def test_env_redraws_a_world_whose_start_is_walled_off(monkeypatch):
-    env = Path2DEnv(layout="random")
+    env = Path2DEnv(layout_mode="random")
     checks, reaches = [], env._reaches_goal
 
     def recorded(p):
@@ -77,7 +77,7 @@ def test_env_redraws_a_world_whose_start_is_walled_off(monkeypatch):
 
 
 def test_same_seed_same_world_and_image_other_seed_other_world():
-    a, b = Path2DEnv(layout="random"), Path2DEnv(layout="random")
+    a, b = Path2DEnv(layout_mode="random"), Path2DEnv(layout_mode="random")
     oa, ia = a.reset(seed=7)
     ob, ib = b.reset(seed=7)
     assert ia["layout"] == ib["layout"] and np.array_equal(ia["robot"], ib["robot"])
@@ -104,13 +104,13 @@ def test_image_shows_the_drawn_squares_and_goal(worlds):
 def test_fixed_layout_is_the_default_and_never_redrawn():
     env = Path2DEnv()
     _, info = env.reset(seed=0)
-    assert env.layout_kind == "fixed" and info["layout"] == Layout() and info["layout_redraws"] == 0
-    with pytest.raises(ValueError, match="layout"):
-        Path2DEnv(layout="maze")
+    assert env.layout_mode == "fixed" and info["layout"] == Layout() and info["layout_redraws"] == 0
+    with pytest.raises(ValueError, match="layout_mode"):
+        Path2DEnv(layout_mode="maze")
 
 
 def test_random_layout_passes_gymnasium_env_checker():
-    check_env(Path2DEnv(layout="random"), skip_render_check=True)
+    check_env(Path2DEnv(layout_mode="random"), skip_render_check=True)
 
 
 def test_one_expert_follows_every_random_world(worlds):
@@ -130,16 +130,40 @@ def test_one_expert_follows_every_random_world(worlds):
 @pytest.mark.parametrize("field", [False, True], ids=["ImagePolicy", "FieldPolicy"])
 def test_short_dagger_run_saves_the_random_layout_in_its_checkpoints(tmp_path, monkeypatch, field):
     models = tmp_path / "models"
-    monkeypatch.setattr(sys, "argv", [
-        "dagger_path2d", "--layout", "random", "--iterations", "2", "--steps-per-iter", "40", "--train-steps", "5",
-        "--batch-size", "16", "--val-episodes", "2", "--image-size", "32", "--no-progress", "--device", "cpu",
-        "--models-dir", str(models), "--data-dir", str(tmp_path / "data"), *(["--field"] if field else []),
-    ])
+    monkeypatch.setattr(
+        sys,
+        "argv",
+        [
+            "dagger_path2d",
+            "--layout-mode",
+            "random",
+            "--iterations",
+            "2",
+            "--steps-per-iter",
+            "40",
+            "--train-steps",
+            "5",
+            "--batch-size",
+            "16",
+            "--val-episodes",
+            "2",
+            "--image-size",
+            "32",
+            "--no-progress",
+            "--device",
+            "cpu",
+            "--models-dir",
+            str(models),
+            "--data-dir",
+            str(tmp_path / "data"),
+            *(["--field"] if field else []),
+        ],
+    )
     dagger_path2d.main()
     ckpt = load_checkpoint(models / "best.pth", "path2d")
-    assert ckpt["env"] == {"image_size": 32, "layout": "random"} and ckpt["config"]["layout"] == "random"
+    assert ckpt["env"] == {"image_size": 32, "layout_mode": "random"} and ckpt["config"]["layout_mode"] == "random"
     policy, _ = load_policy(models / "best.pth", TASK)
     assert isinstance(policy, FieldPolicy) is field
     env = TASK.make_env(**ckpt["env"])  # what replay builds from the checkpoint
     _, info = env.reset(seed=0)
-    assert env.layout_kind == "random" and info["layout"] != Layout()
+    assert env.layout_mode == "random" and info["layout"] != Layout()

@@ -36,25 +36,42 @@ def test_committed_policy_succeeds_on_seeded_held_out_episodes(task, path, episo
 
 def test_random_world_policy_is_stored_with_its_layout_and_architecture():
     policy, ckpt = load_policy(ROOT / "models/path2d/pretrained_random.pth", PATH2D)
-    assert ckpt["env"]["layout"] == "random" and ckpt["policy"]["field"] and isinstance(policy, FieldPolicy)
+    assert ckpt["env"]["layout_mode"] == "random" and ckpt["policy"]["field"] and isinstance(policy, FieldPolicy)
 
 
 def test_random_goal_policy_is_stored_with_a_random_goal():
     _, ckpt = load_policy(ROOT / "models/franka_pick/pretrained_random_goal.pth", FRANKA)
-    assert ckpt["env"]["goal"] == "random" and ckpt["config"]["goal"] == "random"
+    assert ckpt["env"]["goal_mode"] == "random" and ckpt["config"]["goal_mode"] == "random"
 
 
 def test_sort_policy_is_stored_with_the_sort_task():
     _, ckpt = load_policy(ROOT / "models/franka_pick/pretrained_sort.pth", FRANKA)
-    assert ckpt["env"]["task"] == "sort" and ckpt["config"]["task"] == "sort"
+    assert ckpt["env"]["variant"] == "sort" and ckpt["config"]["variant"] == "sort"
 
 
 @pytest.mark.parametrize("task", ["path2d", "franka_pick"])
 def test_replay_script_writes_the_documented_json_plot_and_video(tmp_path, task):
     out = subprocess.run(
-        [sys.executable, "-m", f"{task}.replay", f"models/{task}/pretrained.pth", "--episodes", "3", "--seed", "5",
-         "--json", str(tmp_path / "r.json"), "--plot", str(tmp_path / "e.png"), "--video", str(tmp_path / "v.gif")],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            f"{task}.replay",
+            f"models/{task}/pretrained.pth",
+            "--episodes",
+            "3",
+            "--seed",
+            "5",
+            "--json",
+            str(tmp_path / "r.json"),
+            "--plot",
+            str(tmp_path / "e.png"),
+            "--video",
+            str(tmp_path / "v.gif"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert out.returncode == 0, out.stderr
     result = json.loads((tmp_path / "r.json").read_text())
@@ -70,13 +87,31 @@ def test_replay_evaluates_a_checkpoint_on_another_kind_of_world(tmp_path):
     results = {}
     for layout in ("fixed", "random"):
         out = subprocess.run(
-            [sys.executable, "-m", "path2d.replay", "models/path2d/pretrained.pth", "--layout", layout,
-             "--episodes", "3", "--json", str(tmp_path / f"{layout}.json")],
-            cwd=ROOT, capture_output=True, text=True, timeout=120,
+            [
+                sys.executable,
+                "-m",
+                "path2d.replay",
+                "models/path2d/pretrained.pth",
+                "--layout-mode",
+                layout,
+                "--episodes",
+                "3",
+                "--json",
+                str(tmp_path / f"{layout}.json"),
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=120,
         )
         assert out.returncode == 0, out.stderr
         results[layout] = json.loads((tmp_path / f"{layout}.json").read_text())
-    fixed = subprocess.run([sys.executable, "-m", "path2d.replay", "models/path2d/pretrained.pth", "--episodes", "3"],
-                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+    fixed = subprocess.run(
+        [sys.executable, "-m", "path2d.replay", "models/path2d/pretrained.pth", "--episodes", "3"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert f"{results['fixed']['successes']}/3 successes" in fixed.stdout  # the checkpoint's own world
     assert results["fixed"]["final_errors"] != results["random"]["final_errors"]

@@ -14,13 +14,37 @@ from common.dataset import load_shard
 
 ROOT = Path(__file__).resolve().parents[1]
 ITERATIONS = 4
-FLAGS = ["--iterations", str(ITERATIONS), "--steps-per-iter", "40", "--train-steps", "30", "--batch-size", "16",
-         "--val-episodes", "2", "--image-size", "32", "--no-progress", "--device", "cpu"]
+FLAGS = [
+    "--iterations",
+    str(ITERATIONS),
+    "--steps-per-iter",
+    "40",
+    "--train-steps",
+    "30",
+    "--batch-size",
+    "16",
+    "--val-episodes",
+    "2",
+    "--image-size",
+    "32",
+    "--no-progress",
+    "--device",
+    "cpu",
+]
 
 
 def _command(run_dir, *extra):
-    return [sys.executable, "-m", "path2d.dagger_path2d", *FLAGS, "--models-dir", str(run_dir / "models"),
-            "--data-dir", str(run_dir / "data"), *extra]
+    return [
+        sys.executable,
+        "-m",
+        "path2d.dagger_path2d",
+        *FLAGS,
+        "--models-dir",
+        str(run_dir / "models"),
+        "--data-dir",
+        str(run_dir / "data"),
+        *extra,
+    ]
 
 
 def _env():
@@ -35,8 +59,14 @@ def _run_to_end(run_dir, *extra):
 
 def _kill_at(run_dir, marker):
     """Start a run and SIGKILL it as soon as it logs `marker`."""
-    proc = subprocess.Popen(_command(run_dir, "--verbose"), cwd=ROOT, env=_env(), stderr=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        _command(run_dir, "--verbose"),
+        cwd=ROOT,
+        env=_env(),
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+    )
     for line in proc.stderr:
         if line.strip() == marker:
             proc.send_signal(signal.SIGKILL)
@@ -82,8 +112,14 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted,
 
 
 def test_resume_with_contradicting_settings_names_the_field(tmp_path, uninterrupted):
-    out = subprocess.run(_command(uninterrupted, "--resume", "--lr", "0.01"), cwd=ROOT, env=_env(),
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        _command(uninterrupted, "--resume", "--lr", "0.01"),
+        cwd=ROOT,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 2 and out.stderr.count("\n") == 1
     assert "--lr is 0.01 but the saved run used 0.0001" in out.stderr
 

@@ -1,6 +1,6 @@
 import pytest
 
-from common.stats import mean_std, wilson_interval
+from bench.stats import mean_std, wilson_interval
 
 
 @pytest.mark.parametrize(
