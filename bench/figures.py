@@ -6,8 +6,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.patches import Rectangle
 
-from common.plots import _pyplot, _save
+from common.plots import save_png, subplots
 from path2d.layout import Layout
 
 
@@ -26,31 +27,28 @@ def plot_label_curve(curves: dict[str, list[dict[str, Any]]], path: Path, title:
         path: PNG to write.
         title: figure title.
     """
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, (ax,) = subplots()
     for name, rows in curves.items():
         _with_interval(ax, [r["expert_labels"] for r in rows], rows, name)
     ax.set(xlabel="expert labels (samples in D)", ylabel="test success rate", ylim=(-0.05, 1.05), title=title)
     ax.grid(True)
     ax.legend()
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def plot_beta_sweep(sweep: list[dict[str, Any]], path: Path, title: str) -> None:
     """Test success of best.pth against the beta base b, pooled over training seeds."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, (ax,) = subplots()
     rows = [{"success_rate": r["pooled_success_rate"], "wilson95": r["pooled_wilson95"]} for r in sweep]
     _with_interval(ax, [r["beta_base"] for r in sweep], rows, "best.pth")
     ax.set(xlabel="b (beta_i = b^(i-1))", ylabel="test success rate", ylim=(-0.05, 1.05), title=title)
     ax.grid(True)
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def plot_covariate_shift(curves: dict[str, list[dict[str, Any]]], path: Path, title: str) -> None:
     """Action MSE to the expert on the expert's states and on the policy's own, against iteration."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, (ax,) = subplots()
     for name, rows in curves.items():
         it = [r["iteration"] for r in rows]
         (line,) = ax.plot(it, [r["mse_own_states"] for r in rows], marker="o", label=f"{name}, own states")
@@ -65,33 +63,31 @@ def plot_covariate_shift(curves: dict[str, list[dict[str, Any]]], path: Path, ti
     ax.set(xlabel="iteration", ylabel="MSE to expert action", yscale="log", title=title)
     ax.grid(True)
     ax.legend()
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def plot_train_cost(runs: dict[str, list[dict[str, Any]]], path: Path, title: str) -> None:
     """Training seconds per iteration against dataset size, one line per way of training."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, (ax,) = subplots()
     for name, rows in runs.items():
         ax.plot([r["dataset_samples"] for r in rows], [r["train_seconds"] for r in rows], marker="o", label=name)
     ax.set(xlabel="samples in D", ylabel="training seconds per iteration", ylim=(0, None), title=title)
     ax.grid(True)
     ax.legend()
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def plot_visits(positions: dict[str, np.ndarray], layout: Layout, path: Path, title: str) -> None:
     """Heatmaps of the visited robot positions (n, 2) over path2d's `layout`, one panel per driver."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, len(positions), figsize=(4 * len(positions), 4), squeeze=False)
+    fig, axes = subplots(len(positions), figsize=(4 * len(positions), 4))
     size = layout.world_size
     edges = np.linspace(0.0, size, 51)
-    for ax, (name, xy) in zip(axes[0], positions.items(), strict=True):
+    for ax, (name, xy) in zip(axes, positions.items(), strict=True):
         counts, _, _ = np.histogram2d(xy[:, 1], xy[:, 0], bins=(edges, edges))
         # Unvisited cells stay white; a log scale keeps the rarely visited ones visible.
         ax.imshow(np.ma.masked_equal(np.log1p(counts), 0), extent=(0, size, size, 0), cmap="viridis")
         for x, y, w, h in layout.solids():
-            ax.add_patch(plt.Rectangle((x, y), w, h, fill=False, edgecolor="tab:blue"))
+            ax.add_patch(Rectangle((x, y), w, h, fill=False, edgecolor="tab:blue"))
         ax.plot(*layout.goal, marker="o", color="k", ms=8)
         ax.set(title=f"{title}: {name}", xlabel="x", ylabel="y", xlim=(0, size), ylim=(size, 0))
-    _save(fig, path)
+    save_png(fig, path)

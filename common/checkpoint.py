@@ -65,10 +65,14 @@ def load_policy(path: str | Path, task: Task) -> tuple[nn.Module, dict[str, Any]
             weights do not fit the policy its settings build (another image size, say).
     """
     ckpt = load_checkpoint(path, task.name)
+    if not all(isinstance(ckpt.get(key), dict) for key in ("env", "expert", "policy", "state_dict")):
+        raise CheckpointError(f"{path}: malformed checkpoint (env, expert, policy and state_dict must be dicts)")
     try:
         policy = task.make_policy(**ckpt["policy"])
         policy.load_state_dict(ckpt["state_dict"])
     except (KeyError, TypeError, ValueError, RuntimeError) as e:
         reason = str(e).strip().splitlines()[0][:120] if str(e).strip() else type(e).__name__
         raise CheckpointError(f"{path}: weights do not fit the policy it describes ({reason})") from None
+    if not all(torch.isfinite(p).all() for p in policy.state_dict().values() if p.is_floating_point()):
+        raise CheckpointError(f"{path}: weights that are not finite")
     return policy.eval(), ckpt

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import math
+import signal
 import sys
 from collections.abc import Callable, Iterable
 from typing import Any, TypeVar
@@ -55,23 +57,70 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
     raise AssertionError("unreachable")
 
 
+class Stopped(KeyboardInterrupt):
+    """SIGTERM or SIGHUP: the run stops as it does on Ctrl-C."""
+
+
+def _stop(signum: int, frame: Any) -> None:
+    raise Stopped(signal.Signals(signum).name)
+
+
 def guarded(main: Callable[[], None], errors: tuple[type[BaseException], ...], prog: str | None = None) -> None:
-    """Run `main`; an expected error becomes one line on stderr, `prog: error: ...`, and exit code 2."""
+    """Run `main`; an expected error becomes one line on stderr, `prog: error: ...`, and exit code 2.
+
+    Ctrl-C, SIGTERM and SIGHUP stop it the same way, with one line. An OSError names its file.
+    """
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    for signum in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, _stop)
     try:
         main()
-    except errors as e:
-        fail(str(e), prog)
+    except Stopped as e:
+        fail(f"stopped by {e}", prog)
     except KeyboardInterrupt:
         fail("interrupted", prog)
+    except OSError as e:
+        if OSError not in errors:
+            raise
+        fail(describe_os_error(e), prog)
+    except errors as e:
+        fail(str(e), prog)
+
+
+def describe_os_error(e: OSError) -> str:
+    """`path: reason`, the way a shell reports a failed file operation."""
+    if e.filename is None:
+        return e.strerror or str(e)
+    return f"{e.filename}: {e.strerror or e}"
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
 
 
 def check_minimum(cfg: Any, minimum: float, *names: str) -> None:
     """Raise ValueError naming the flag when one of the fields `names` of `cfg` is below `minimum`."""
     for name in names:
         if getattr(cfg, name) < minimum:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= {minimum}, got {getattr(cfg, name)}")
+            raise ValueError(f"{_flag(name)} must be >= {minimum}, got {getattr(cfg, name)}")
 
 
+def check_range(cfg: Any, low: float, high: float, *names: str) -> None:
+    """Raise ValueError naming the flag when one of the fields `names` of `cfg` is outside [low, high]."""
+    for name in names:
+        if not low <= getattr(cfg, name) <= high:
+            raise ValueError(f"{_flag(name)} must be in [{low:g}, {high:g}], got {getattr(cfg, name)}")
+
+
+def check_finite(cfg: Any) -> None:
+    """Raise ValueError naming the flag when a float field of dataclass `cfg` is NaN or infinite."""
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{_flag(f.name)} must be a finite number, got {value}")
+
+
+SEED_LIMIT = 2**32  # seeds are below this: numpy and torch take them, and seed * 1_000_003 + i still fits torch
 PROJECT_PACKAGES = ("common", "path2d", "franka_pick", "bench")
 
 
@@ -96,14 +145,15 @@ def check_choices(cfg: Any) -> None:
         choices = f.metadata.get("choices")
         if choices is not None and getattr(cfg, f.name) not in choices:
             raise ValueError(
-                f"--{f.name.replace('_', '-')} must be one of {', '.join(map(str, choices))}, "
-                f"got {getattr(cfg, f.name)!r}"
+                f"{_flag(f.name)} must be one of {', '.join(map(str, choices))}, got {getattr(cfg, f.name)!r}"
             )
 
 
-def progress_bar(iterable: Iterable[Any], enabled: bool = True, **kwargs: Any) -> tqdm:
+def progress_bar(iterable: Iterable[Any], enabled: bool = True, **kwargs: Any) -> Iterable[Any]:
     """A tqdm bar on stderr, drawn only when stderr is a terminal: redirected to a file, every redraw would stay."""
-    return tqdm(iterable, disable=None if enabled else True, **kwargs)
+    if not (enabled and sys.stderr.isatty()):
+        return iterable
+    return tqdm(iterable, **kwargs)
 
 
 def arg(default: Any, help: str, **metadata: Any) -> Any:

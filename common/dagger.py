@@ -18,8 +18,9 @@ import functools
 import logging
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -28,14 +29,25 @@ from tqdm import tqdm
 
 from common.beta import SCHEDULES, beta_schedule
 from common.checkpoint import CheckpointError
-from common.cli import arg, check_choices, check_minimum, guarded, parse_config, show_log
+from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range, guarded, parse_config, show_log
 from common.dataset import AggregatedDataset, DatasetError
-from common.image import MIN_IMAGE_SIZE
+from common.env_pool import EnvPool
+from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 from common.plots import plot_learning_curve
 from common.rollout import Actor, evaluate, policy_actor, resolve_device, summarize
-from common.run_files import BEST_FILE, LEARNING_CURVE_FILE, RunFiles
+from common.run_files import (
+    BEST_FILE,
+    LEARNING_CURVE_FILE,
+    PATH_SETTINGS,
+    RESUME_MAY_CHANGE,
+    RunFiles,
+    RunLockedError,
+)
 from common.task import Expert, Task, TaskKwargs
 from common.train import train_policy, validation_mask
+
+if TYPE_CHECKING:
+    from torch.utils.tensorboard import SummaryWriter
 
 VALIDATION_SEED = 1_000_000
 COLLECTION_SEED = 10_000_000
@@ -69,20 +81,33 @@ class DaggerConfig:
     models_dir: str = arg("models/task", "where model_N.pth, best.pth, metrics and the learning curve go")
     data_dir: str = arg("data/task", "where the aggregated dataset's shards go")
     device: str = arg("auto", "torch device: auto (cuda when present), cpu, cuda")
+    tensorboard: str = arg(
+        "",
+        "also log every iteration's metrics to TensorBoard in DIR, one sub-folder per run (metrics.jsonl stays)",
+    )
+    num_envs: int = arg(
+        1, "play the validation episodes in this many env processes (same results; about the number of free cores)"
+    )
     overwrite: bool = arg(False, "delete an existing run in models-dir and data-dir first")
     resume: bool = arg(False, "continue the run in models-dir and data-dir from its last complete iteration")
     verbose: bool = arg(False, "log the start of each phase of each iteration to stderr")
     progress: bool = arg(True, "show progress bars")
 
     def __post_init__(self) -> None:
-        check_minimum(self, 1, "iterations", "steps_per_iter", "batch_size", "val_episodes")
-        check_minimum(self, 0, "train_steps", "retrain_epochs", "explore_noise", "augment_shift")
-        check_minimum(self, MIN_IMAGE_SIZE, "image_size")
+        check_finite(self)
         check_choices(self)
+        check_range(self, 1, 100_000, "iterations", "steps_per_iter", "val_episodes")
+        check_range(self, 1, 64, "num_envs")
+        check_range(self, 1, 4096, "batch_size")
+        check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
+        check_range(self, 0, 8, "augment_shift")
+        check_range(self, 0, 1, "explore_noise")
+        check_range(self, MIN_IMAGE_SIZE, MAX_IMAGE_SIZE, "image_size")
+        check_range(self, 0, SEED_LIMIT - 1, "seed")
         if self.retrain_epochs == 0 and self.train_steps == 0:
             raise ValueError("--train-steps must be >= 1 unless --retrain-epochs is set")
-        if not (self.lr > 0 and np.isfinite(self.lr)):
-            raise ValueError(f"--lr must be a positive number, got {self.lr}")
+        if not 0 < self.lr <= 1:
+            raise ValueError(f"--lr must be in (0, 1], got {self.lr}")
         if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
             raise ValueError(f"--device must be auto, cpu or cuda[:N], got {self.device!r}")
         beta_schedule(self.beta_schedule, self.beta_base, self.iterations)  # validates both
@@ -187,18 +212,48 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
     """
     device = resolve_device(cfg.device)
     kwargs = cfg.task_kwargs()
-    files = RunFiles(task.name, cfg)
-    done = files.open()
+    with contextlib.ExitStack() as cleanup:
+        # The env is built before any file is written, so that bad env settings leave nothing behind.
+        env = task.make_env(**kwargs.env)
+        cleanup.callback(env.close)
+        expert = task.make_expert(env, **kwargs.expert)
+        files = RunFiles(task.name, cfg)
+        done = files.open()
+        cleanup.callback(files.close)
+        pool = EnvPool(task, kwargs.env, cfg.num_envs) if cfg.num_envs > 1 else None
+        if pool is not None:
+            cleanup.callback(pool.close)
+        board = _tensorboard(task, cfg, done) if cfg.tensorboard else None
+        if board is not None:
+            cleanup.callback(board.close)
+        return _iterate(task, cfg, kwargs, files, done, env, pool, board, expert, device, stop_after)
+
+
+def _iterate(
+    task: Task,
+    cfg: DaggerConfig,
+    kwargs: TaskKwargs,
+    files: RunFiles,
+    done: int,
+    env: gym.Env,
+    pool: EnvPool | None,
+    board: SummaryWriter | None,
+    expert: Expert,
+    device: torch.device,
+    stop_after: int | None,
+) -> list[dict[str, Any]]:
+    """DAgger's iterations after the `done` complete ones, in a run whose files are open."""
     torch.manual_seed(cfg.seed)
     # Results depend on it, so it is set here, where every run (script, bench or test) passes:
     # denormal activations early in training slow CPU kernels several-fold.
     torch.set_flush_denormal(True)
     schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
-    env = task.make_env(**kwargs.env)
-    expert = task.make_expert(env, **kwargs.expert)
     policy = task.make_policy(**kwargs.policy).to(device)
     optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
-    dataset = AggregatedDataset(files.data_dir, task.name, env.observation_space.shape, env.action_space.shape[0])
+    space = env.action_space
+    dataset = AggregatedDataset(
+        files.data_dir, task.name, env.observation_space.shape, space.shape[0], files.run_id, (space.low, space.high)
+    )
     rows, best = files.restore(done, policy, optimizer, dataset) if done else ([], 0)
     val_seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
     last = cfg.iterations if stop_after is None else min(stop_after, cfg.iterations)
@@ -221,7 +276,7 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                 rng=rng,
                 noise=cfg.explore_noise,
             )
-            dataset.aggregate(i, images, labels)
+            shard_digest = dataset.aggregate(i, images, labels)
         with _phase(i, "train", seconds):
             if cfg.retrain_epochs > 0:
                 policy = task.make_policy(**kwargs.policy).to(device)
@@ -238,7 +293,8 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                 shift=cfg.augment_shift,
             )
         with _phase(i, "evaluate", seconds):
-            scores = summarize(evaluate(env, task, policy_actor(policy, device), val_seeds))
+            act = policy_actor(policy, device)
+            scores = summarize(pool.evaluate(act, val_seeds) if pool else evaluate(env, task, act, val_seeds))
 
         rows.append(
             {
@@ -258,10 +314,14 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
             }
         )
         log.debug("iteration %d: save", i)
-        best = files.save_iteration(policy, optimizer, kwargs, rows, best)
+        best = files.save_iteration(policy, optimizer, kwargs, rows, best, shard_digest)
+        if board is not None:
+            for key, value in rows[-1].items():
+                if key != "iteration":
+                    board.add_scalar(key, value, i)
+            board.flush()
         tqdm.write(format_row(rows[-1]))
         _trim_heap()
-    env.close()
     if rows and last == cfg.iterations:
         plot_learning_curve(rows, files.models_dir / LEARNING_CURVE_FILE, title=f"DAgger on {task.name}")
         tqdm.write(
@@ -278,6 +338,23 @@ def _phase(iteration: int, name: str, seconds: dict[str, float]) -> Iterator[Non
     start = time.perf_counter()
     yield
     seconds[name] = time.perf_counter() - start
+
+
+def run_name(task: Task, cfg: DaggerConfig) -> str:
+    """The task and every setting that differs from the task's defaults, e.g. franka_pick-beta_base=0.3-seed=1."""
+    changed = [
+        f"{f.name}={getattr(cfg, f.name)}"
+        for f in fields(cfg)
+        if f.name not in RESUME_MAY_CHANGE + PATH_SETTINGS + ("tensorboard",) and getattr(cfg, f.name) != f.default
+    ]
+    return "-".join([task.name, *changed])
+
+
+def _tensorboard(task: Task, cfg: DaggerConfig, done: int) -> SummaryWriter:
+    """A writer into cfg.tensorboard/<run_name>; a resumed run drops what a killed one logged past `done`."""
+    from torch.utils.tensorboard import SummaryWriter  # imports TensorBoard: only when asked for
+
+    return SummaryWriter(Path(cfg.tensorboard) / run_name(task, cfg), purge_step=done + 1)
 
 
 def _train_steps(cfg: DaggerConfig, dataset_size: int) -> int:
@@ -303,7 +380,7 @@ def dagger_main(task: Task, config: type[DaggerConfig], description: str, prog: 
         show_log(cfg.verbose)
         run_dagger(task, cfg)
 
-    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError), prog)
+    guarded(main, (DatasetError, CheckpointError, ValueError, OSError, RunLockedError, FloatingPointError), prog)
 
 
 def format_row(row: dict[str, Any]) -> str:

@@ -7,6 +7,7 @@ rebuilds numpy arrays and plain containers and nothing else: a crafted file cann
 
 from __future__ import annotations
 
+import hashlib
 import io
 import pickle
 from dataclasses import dataclass, field
@@ -16,8 +17,11 @@ import numpy as np
 
 from common.fileio import atomic_write_bytes
 
-SHARD_FORMAT = "dagger-shard/1"
+SHARD_FORMAT = "dagger-shard/2"
+ActionBounds = tuple[np.ndarray, np.ndarray]
+"""The (low, high) of an action space: every expert label lies between them."""
 SHARD_GLOB = "iter_*.pkl"
+BOUND_TOLERANCE = 1e-4  # float32 labels of a clipped float64 action may pass the bound by rounding
 
 # The only globals that pickled numpy arrays reference (numpy 2 names and their numpy 1 aliases).
 _ALLOWED_GLOBALS = {
@@ -51,18 +55,26 @@ def shard_path(data_dir: str | Path, iteration: int) -> Path:
     return Path(data_dir) / f"iter_{iteration:03d}.pkl"
 
 
-def save_shard(path: str | Path, task: str, iteration: int, images: np.ndarray, actions: np.ndarray) -> int:
+def digest(data: bytes) -> str:
+    """The SHA-256 of a file's bytes, as a run's manifest records it."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def save_shard(
+    path: str | Path, task: str, iteration: int, images: np.ndarray, actions: np.ndarray, run_id: str = ""
+) -> bytes:
     """Atomically write one iteration's samples.
 
     Args:
         path: destination file.
         task: task name stored with the samples, checked on load.
-        iteration: DAgger iteration that collected them.
+        iteration: DAgger iteration that collected them, checked on load.
         images: uint8 array (n, C, H, W).
         actions: float32 array (n, action_dim): the expert's labels.
+        run_id: the digest of the settings of the run that collected them, checked on load.
 
     Returns:
-        The shard's size in bytes.
+        The shard's bytes.
     """
     if images.dtype != np.uint8 or images.ndim != 4:
         raise ValueError(f"images must be uint8 (n, C, H, W), got {images.dtype} {images.shape}")
@@ -72,15 +84,24 @@ def save_shard(path: str | Path, task: str, iteration: int, images: np.ndarray, 
         "format": SHARD_FORMAT,
         "task": task,
         "iteration": int(iteration),
+        "run": run_id,
         "images": np.ascontiguousarray(images),
         "actions": np.ascontiguousarray(actions, dtype=np.float32),
     }
     data = pickle.dumps(payload, protocol=5)
     atomic_write_bytes(path, data)
-    return len(data)
+    return data
 
 
-def load_shard(path: str | Path, task: str, image_shape: tuple[int, ...], action_dim: int) -> dict:
+def load_shard(
+    path: str | Path,
+    task: str,
+    image_shape: tuple[int, ...],
+    action_dim: int,
+    *,
+    expected: ShardIdentity | None = None,
+    action_bounds: ActionBounds | None = None,
+) -> dict:
     """Read and validate one shard.
 
     Args:
@@ -88,9 +109,11 @@ def load_shard(path: str | Path, task: str, image_shape: tuple[int, ...], action
         task: expected task name.
         image_shape: expected (C, H, W) of every image.
         action_dim: expected action width.
+        expected: the run, iteration and file digest the shard must have (a resume knows them).
+        action_bounds: every label must be finite and lie within them.
 
     Returns:
-        The shard's dict with "images", "actions", "iteration".
+        The shard's dict with "images", "actions", "iteration", "run".
 
     Raises:
         DatasetError: naming the file and what is wrong with it.
@@ -100,6 +123,8 @@ def load_shard(path: str | Path, task: str, image_shape: tuple[int, ...], action
         raw = path.read_bytes()
     except OSError as e:
         raise DatasetError(f"{path}: cannot read dataset shard ({e.strerror})") from None
+    if expected is not None and digest(raw) != expected.digest:
+        raise DatasetError(f"{path}: not the shard this run wrote for iteration {expected.iteration} (content differs)")
     try:
         shard = _RestrictedUnpickler(io.BytesIO(raw)).load()
     except _Refused as e:
@@ -117,7 +142,27 @@ def load_shard(path: str | Path, task: str, image_shape: tuple[int, ...], action
     if not isinstance(actions, np.ndarray) or actions.shape != (len(images), action_dim):
         got = getattr(actions, "shape", None)
         raise DatasetError(f"{path}: actions of shape {got}, expected ({len(images)}, {action_dim})")
+    if expected is not None and (shard.get("run"), shard.get("iteration")) != (expected.run_id, expected.iteration):
+        raise DatasetError(
+            f"{path}: shard of iteration {shard.get('iteration')} of another run, expected iteration "
+            f"{expected.iteration} of this one"
+        )
+    if not np.all(np.isfinite(actions)):
+        raise DatasetError(f"{path}: labels that are not finite")
+    if action_bounds is not None:
+        low, high = action_bounds
+        if np.any(actions < low - BOUND_TOLERANCE) or np.any(actions > high + BOUND_TOLERANCE):
+            raise DatasetError(f"{path}: labels outside the action bounds [{low.min():g}, {high.max():g}]")
     return shard
+
+
+@dataclass(frozen=True)
+class ShardIdentity:
+    """What a run knows of a shard it wrote: its settings' digest, the iteration and the file's digest."""
+
+    run_id: str
+    iteration: int
+    digest: str
 
 
 @dataclass
@@ -129,12 +174,16 @@ class AggregatedDataset:
         task: task name written into and checked in every shard.
         image_shape: (C, H, W) of one observation.
         action_dim: width of one expert action.
+        run_id: digest of the run's settings, written into every shard and checked on load.
+        action_bounds: the action space's (low, high); loaded labels must lie within them.
     """
 
     data_dir: Path
     task: str
     image_shape: tuple[int, ...]
     action_dim: int
+    run_id: str = ""
+    action_bounds: ActionBounds | None = None
     nbytes: int = 0
     _images: list[np.ndarray] = field(default_factory=list, repr=False)
     _actions: list[np.ndarray] = field(default_factory=list, repr=False)
@@ -148,19 +197,34 @@ class AggregatedDataset:
     def __len__(self) -> int:
         return self._size
 
-    def aggregate(self, iteration: int, images: np.ndarray, actions: np.ndarray) -> None:
-        """D <- D u D_i: write iteration `iteration`'s shard and add its samples."""
-        self.nbytes += save_shard(shard_path(self.data_dir, iteration), self.task, iteration, images, actions)
-        self._append(images, actions)
+    def aggregate(self, iteration: int, images: np.ndarray, actions: np.ndarray) -> str:
+        """D <- D u D_i: write iteration `iteration`'s shard and add its samples.
 
-    def load(self, iterations: int | None = None) -> None:
-        """Read the shards iter_001 .. iter_<iterations> (all present ones when None)."""
-        if iterations is None:
+        Returns:
+            The shard file's digest.
+        """
+        path = shard_path(self.data_dir, iteration)
+        data = save_shard(path, self.task, iteration, images, actions, self.run_id)
+        self.nbytes += len(data)
+        self._append(images, actions)
+        return digest(data)
+
+    def load(self, digests: list[str] | None = None) -> None:
+        """Read shards: iter_001 .. iter_<len(digests)>, each checked against its digest, or all present ones.
+
+        Args:
+            digests: the file digest of each iteration's shard, as the run's manifest records them.
+        """
+        if digests is None:
             paths = sorted(self.data_dir.glob(SHARD_GLOB))
+            expected = [None] * len(paths)
         else:
-            paths = [shard_path(self.data_dir, i) for i in range(1, iterations + 1)]
-        for path in paths:
-            shard = load_shard(path, self.task, self.image_shape, self.action_dim)
+            paths = [shard_path(self.data_dir, i) for i in range(1, len(digests) + 1)]
+            expected = [ShardIdentity(self.run_id, i, d) for i, d in enumerate(digests, start=1)]
+        for path, identity in zip(paths, expected, strict=True):
+            shard = load_shard(
+                path, self.task, self.image_shape, self.action_dim, expected=identity, action_bounds=self.action_bounds
+            )
             self.nbytes += path.stat().st_size
             self._append(shard["images"], shard["actions"])
 

@@ -38,10 +38,11 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
     The file gets the permissions that writing it with open() would give, not mkstemp's 0600.
 
     Args:
-        path: destination file; its folder is created if missing.
+        path: destination file; its folder is created if missing. A symlink is followed: the
+            file it points to is replaced, and the link stays.
         write: called with the open binary temporary file.
     """
-    path = Path(path)
+    path = Path(os.path.realpath(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     mode = _mode_of_open(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -67,3 +68,21 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> None:
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     """Atomically replace `path` with `data`."""
     atomic_write(path, lambda f: f.write(data))
+
+
+def check_writable(path: str | Path, flag: str) -> None:
+    """Raise ValueError naming `flag` unless `path` can be written as a file: checked before any work is done.
+
+    Its folder may be missing (atomic_write creates it), but the nearest existing ancestor must be a
+    folder this process may write in.
+    """
+    target = Path(os.path.realpath(path))
+    if target.is_dir():
+        raise ValueError(f"{flag} {path}: is a folder")
+    parent = target.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"{flag} {path}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK) or (target.exists() and not os.access(target, os.W_OK)):
+        raise ValueError(f"{flag} {path}: permission denied")

@@ -9,10 +9,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from common.checkpoint import CheckpointError, load_policy
-from common.cli import arg, check_choices, check_minimum, guarded, parse_config
-from common.fileio import atomic_write_bytes
+from common.cli import SEED_LIMIT, arg, check_choices, check_range, guarded, parse_config
+from common.env_pool import EnvPool
+from common.fileio import atomic_write_bytes, check_writable
 from common.plots import plot_error_curves
 from common.rollout import Actor, evaluate, expert_actor, policy_actor, resolve_device, summarize
 from common.task import Task
@@ -28,11 +30,19 @@ class EpisodesConfig:
     video: str = arg("", "record all episodes to this GIF")
     render: str = arg("none", "human: show a window (needs a display)", choices=("none", "human"))
     json: str = arg("", "write the results to this JSON file")
+    num_envs: int = arg(
+        1, "play the episodes in this many env processes (same results; about the number of free cores)"
+    )
 
     def __post_init__(self) -> None:
-        check_minimum(self, 1, "episodes")
-        check_minimum(self, 0, "seed")
+        check_range(self, 1, 1_000_000, "episodes")
+        check_range(self, 1, 64, "num_envs")
+        check_range(self, 0, SEED_LIMIT - self.episodes, "seed")
         check_choices(self)
+        if self.video and self.render == "human":
+            raise ValueError("--video records offscreen frames and --render human shows a window: choose one")
+        if self.num_envs > 1 and self.render == "human":
+            raise ValueError("--render human shows one window: use it with --num-envs 1")
         if self.video and not self.video.lower().endswith(".gif"):
             raise ValueError(f"--video must name a .gif file, got {self.video!r}")
         if self.plot and not self.plot.lower().endswith(".png"):
@@ -107,7 +117,19 @@ def replay_main(task: Task, description: str, prog: str, config: type[ReplayConf
         device = resolve_device(cfg.device)
         policy.to(device)
         env_kwargs = {**ckpt["env"], **cfg.env_overrides()}
-        play(task, env_kwargs, lambda env: policy_actor(policy, device), cfg, label=cfg.model)
+
+        def make_actor(env: gym.Env) -> Actor:
+            try:
+                with torch.no_grad():
+                    policy.eval()(torch.zeros((1, *env.observation_space.shape), dtype=torch.uint8, device=device))
+            except RuntimeError:
+                shape = env.observation_space.shape
+                raise CheckpointError(
+                    f"{cfg.model}: its env settings give {shape} images, which its weights do not take"
+                ) from None
+            return policy_actor(policy, device)
+
+        play(task, env_kwargs, make_actor, cfg, label=cfg.model)
 
     guarded(main, (CheckpointError, ValueError, OSError, RuntimeError), prog)
 
@@ -131,11 +153,22 @@ def play(
     Returns:
         The results dict that --json writes.
     """
+    for flag, path in (("--json", cfg.json), ("--plot", cfg.plot), ("--video", cfg.video)):
+        if path:
+            check_writable(path, flag)
     render_mode = "human" if cfg.render == "human" else "rgb_array" if cfg.video else None
-    env = task.make_env(**env_kwargs, render_mode=render_mode)
+    try:
+        env = task.make_env(**env_kwargs, render_mode=render_mode)
+    except TypeError as e:  # a setting this env does not take
+        raise ValueError(f"{label}: env settings {env_kwargs} do not fit {task.name}'s env ({e})") from None
     act = make_actor(env)
     seeds = range(cfg.seed, cfg.seed + cfg.episodes)
-    episodes = evaluate(env, task, act, seeds, record=bool(cfg.plot or cfg.video))
+    record = bool(cfg.plot or cfg.video)
+    if cfg.num_envs > 1:
+        with EnvPool(task, {**env_kwargs, "render_mode": render_mode}, cfg.num_envs) as pool:
+            episodes = pool.evaluate(act, seeds, record=record)
+    else:
+        episodes = evaluate(env, task, act, seeds, record=record)
     env.close()
     for ep in episodes:
         print(f"episode seed {ep.seed}: {ep.outcome}, {ep.length} steps, final error {ep.final_error:.3f}")

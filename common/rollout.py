@@ -63,6 +63,45 @@ def expert_actor(expert: Expert) -> Actor:
     return lambda obs, info: expert(info)
 
 
+class EpisodeTrace:
+    """What one episode did so far, step by step; Episode is the finished record.
+
+    Args:
+        task: gives the error measures.
+        seed: the episode's reset seed.
+        info: the info of the reset.
+        frame: the reset's rendered frame, or None.
+        record: keep the error series and the frames.
+        flags: boolean info keys (such as "grasp") to track in Episode.ever and Episode.at_end.
+    """
+
+    def __init__(
+        self, task: Task, seed: int, info: dict[str, Any], frame: np.ndarray | None, record: bool, flags: Sequence[str]
+    ) -> None:
+        self.task, self.seed, self.record, self.flags = task, seed, record, tuple(flags)
+        self.series = [task.error_series(info)] if record else []
+        self.frames = [frame] if record and frame is not None else []
+        self.ever = {key: bool(info[key]) for key in self.flags}
+        self.length = 0
+
+    def step(self, info: dict[str, Any], frame: np.ndarray | None, terminated: bool, truncated: bool) -> Episode | None:
+        """Add a step; the finished Episode when it ended the episode, else None."""
+        self.length += 1
+        for key in self.flags:
+            self.ever[key] |= bool(info[key])
+        if self.record:
+            self.series.append(self.task.error_series(info))
+            if frame is not None:
+                self.frames.append(frame)
+        if not (terminated or truncated):
+            return None
+        outcome = "success" if info["success"] else "collision" if info.get("collision") else "timeout"
+        error, at_end = float(self.task.final_error(info)), {key: bool(info[key]) for key in self.flags}
+        return Episode(
+            self.seed, bool(info["success"]), error, self.length, outcome, self.series, self.frames, self.ever, at_end
+        )
+
+
 def run_episode(
     env: gym.Env, task: Task, act: Actor, seed: int, record: bool = False, flags: Sequence[str] = ()
 ) -> Episode:
@@ -76,24 +115,17 @@ def run_episode(
         record: keep the error series and, for an env with render_mode="rgb_array", the frames.
         flags: boolean info keys (such as "grasp") to track in Episode.ever and Episode.at_end.
     """
+
+    def frame() -> np.ndarray | None:
+        return env.render() if record and env.render_mode == "rgb_array" else None
+
     obs, info = env.reset(seed=seed)
-    series = [task.error_series(info)] if record else []
-    frames = [env.render()] if record and env.render_mode == "rgb_array" else []
-    ever = {key: bool(info[key]) for key in flags}
-    length = 0
+    trace = EpisodeTrace(task, seed, info, frame(), record, flags)
     while True:
         obs, _, terminated, truncated, info = env.step(act(obs, info))
-        length += 1
-        for key in flags:
-            ever[key] |= bool(info[key])
-        if record:
-            series.append(task.error_series(info))
-            if env.render_mode == "rgb_array":
-                frames.append(env.render())
-        if terminated or truncated:
-            outcome = "success" if info["success"] else "collision" if info.get("collision") else "timeout"
-            error, at_end = float(task.final_error(info)), {key: bool(info[key]) for key in flags}
-            return Episode(seed, bool(info["success"]), error, length, outcome, series, frames, ever, at_end)
+        episode = trace.step(info, frame(), terminated, truncated)
+        if episode is not None:
+            return episode
 
 
 def evaluate(

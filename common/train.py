@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 from torch import nn
@@ -101,6 +103,8 @@ def train_policy(
         loss.backward()
         optimizer.step()
         running.append(loss.item())
+        if not math.isfinite(running[-1]):
+            raise FloatingPointError(f"the training loss became {running[-1]} at step {len(running)}; stopped")
     # Report the loss of the last quarter of steps: the start of a warm-started run is stale.
     tail = running[-max(1, len(running) // 4) :] if running else [float("nan")]
     return {

@@ -10,27 +10,26 @@ in `info` for the expert.
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import functools
 import os
-import sys
 import tempfile
 import time
 import xml.etree.ElementTree as ET
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pybullet as p
-import pybullet_data
-from panda_gym.envs.core import Task
-from panda_gym.envs.robots.panda import Panda
-from panda_gym.pybullet import PyBullet
 
-from common.image import check_env_args, to_grayscale
+from common.display import check_env_args
+from common.image import to_grayscale
+from common.native_output import quiet_native_output
+
+with quiet_native_output():  # PyBullet prints its build time when first imported
+    import pybullet as p
+    import pybullet_data
+    from panda_gym.envs.core import Task
+    from panda_gym.envs.robots.panda import Panda
+    from panda_gym.pybullet import PyBullet
 
 OBJECT_SIZE = 0.04
 DEFAULT_GOAL = (0.2, 0.0, OBJECT_SIZE / 2)
@@ -149,25 +148,6 @@ def write_low_poly_urdf(folder: str) -> str:
     path = os.path.join(folder, "panda_low_poly.urdf")
     ET.ElementTree(root).write(path)
     return path
-
-
-@contextlib.contextmanager
-def _native_stdout_to_stderr() -> Iterator[None]:
-    """Send what C code prints on stdout to stderr meanwhile: PyBullet prints its start-up banner there."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    os.dup2(2, 1)
-    try:
-        yield
-    finally:
-        _libc().fflush(None)  # C's stdout buffer still holds the banner when stdout is a pipe or file
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
-@functools.cache
-def _libc() -> ctypes.CDLL:
-    return ctypes.CDLL(None)
 
 
 class LowPolyPanda(Panda):
@@ -357,7 +337,7 @@ class FrankaPickEnv(gym.Env):
         self.camera = camera or Camera()
         self.render_view = render_view
         # PyBullet's GUI only for a window; otherwise DIRECT with the CPU (Tiny) renderer.
-        with _native_stdout_to_stderr():
+        with quiet_native_output():  # PyBullet's banner at connect
             self.sim = PyBullet(render_mode="human" if render_mode == "human" else "rgb_array", renderer="Tiny")
         self.render_mode = render_mode
         self.robot = LowPolyPanda(self.sim, block_gripper=False, base_position=np.array(ROBOT_BASE), control_type="ee")

@@ -9,15 +9,17 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
+signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load ends quietly; main() takes over
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from dataclasses import dataclass
 
-from common.cli import arg, new_default
+from common.cli import arg, check_range, new_default
 from common.dagger import DaggerConfig, dagger_main
 from common.task import TaskKwargs
 from path2d.expert import FORMULAS
@@ -50,8 +52,8 @@ class Config(DaggerConfig):
         super().__post_init__()
         if self.field and self.batch_norm:
             raise ValueError("--batch-norm is for the ImagePolicy; the --field CNN always normalises")
-        if self.d <= 0 or self.obstacle_clip <= 0:
-            raise ValueError("--d and --obstacle-clip must be positive")
+        check_range(self, 0, 100, "kp1", "kp2")
+        check_range(self, 1e-6, 1e6, "d", "obstacle_clip")
 
     def task_kwargs(self) -> TaskKwargs:
         """The env's image size and layout mode; the expert's field; the CNN's size and normalisation."""

@@ -14,7 +14,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from common.image import check_env_args, to_grayscale
+from common.display import check_env_args
+from common.image import to_grayscale
 from path2d.geodesic import GRID_CELL, geodesic_field
 from path2d.layout import GOAL_RADIUS, LAYOUT_MODES, Layout, closest_point, draw_random_layout
 

@@ -7,6 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from common.dataset import DatasetError, load_shard
+
+pytestmark = pytest.mark.slow  # runs the entry points in subprocesses
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -18,10 +21,10 @@ def _run(*args, cwd=ROOT):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--iterations", "-1"], "--iterations must be >= 1"),
+        (["--iterations", "-1"], "--iterations must be in [1, 100000]"),
         (["--beta-base", "1.5"], "beta base must be in [0, 1]"),
         (["--mixing", "average"], "invalid choice"),
-        (["--image-size", "8"], "--image-size must be >= 16"),
+        (["--image-size", "8"], "--image-size must be in [16, 256]"),
         (["--lr", "abc"], "invalid float value"),
     ],
 )
@@ -108,7 +111,8 @@ def _tiny_run(tmp_path, *extra):
 
 
 def _snapshot(folder):
-    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+    """Every file of the run but its lock, whose content names the last process that held it."""
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file() and p.name != ".run.lock"}
 
 
 def test_corrupt_or_crafted_shard_stops_a_resume_and_changes_nothing(tmp_path):
@@ -116,13 +120,16 @@ def test_corrupt_or_crafted_shard_stops_a_resume_and_changes_nothing(tmp_path):
     shard = tmp_path / "d" / "iter_001.pkl"
     shard.write_bytes(shard.read_bytes()[:3000])
     before = _snapshot(tmp_path / "m"), _snapshot(tmp_path / "d")
-    _one_line_error(_tiny_run(tmp_path, "--iterations", "2", "--resume"), "iter_001.pkl: corrupt dataset shard")
+    _one_line_error(_tiny_run(tmp_path, "--iterations", "2", "--resume"), "iter_001.pkl: not the shard this run wrote")
     assert (_snapshot(tmp_path / "m"), _snapshot(tmp_path / "d")) == before
 
     marker = tmp_path / "ran.txt"
     crafted = b"cbuiltins\nexec\n(V" + f"open({str(marker)!r}, 'w').write('x')".encode() + b"\ntR."
     shard.write_bytes(crafted)
-    _one_line_error(_tiny_run(tmp_path, "--iterations", "2", "--resume"), "iter_001.pkl: not a safe dataset shard")
+    _one_line_error(_tiny_run(tmp_path, "--iterations", "2", "--resume"), "iter_001.pkl: not the shard this run wrote")
+    assert not marker.exists()
+    with pytest.raises(DatasetError, match="not a safe dataset shard"):
+        load_shard(shard, "path2d", (1, 32, 32), 2)
     assert not marker.exists()
 
 

@@ -80,7 +80,7 @@ def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
     models, data = tmp_path / "models", tmp_path / "data"
     for name in ("model_1.pth", "model_2.pth", "best.pth", "metrics.jsonl", "run.json", "learning_curve.png"):
         assert (models / name).is_file(), name
-    assert sorted(p.name for p in data.iterdir()) == ["iter_001.pkl", "iter_002.pkl"]
+    assert sorted(p.name for p in data.glob("iter_*")) == ["iter_001.pkl", "iter_002.pkl"]
     lines = [json.loads(line) for line in (models / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in lines] == [1, 2] and lines == rows
     assert lines[0]["beta"] == 1.0 and lines[1]["beta"] == pytest.approx(0.9)
@@ -130,3 +130,19 @@ def test_training_configs_hand_their_settings_to_env_expert_and_policy():
         "goal_mode": "fixed",
     }
     assert kwargs.expert == {}
+
+
+def test_tensorboard_gets_every_metric_of_every_iteration_in_a_folder_named_by_the_settings(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    rows = run_dagger(TASK, _tiny_config(tmp_path, seed=3, tensorboard=str(tmp_path / "tb")))
+    (folder,) = (tmp_path / "tb").iterdir()
+    # --iterations is left out: a resume with more iterations goes on in the same folder.
+    expected = "path2d-steps_per_iter=40-train_steps=15-batch_size=16-val_episodes=2-image_size=32-seed=3"
+    assert folder.name == expected
+    board = EventAccumulator(str(folder))
+    board.Reload()
+    for key in ("beta", "expert_share", "dataset_samples", "train_loss", "val_success_rate", "train_seconds"):
+        events = board.Scalars(key)
+        assert [e.step for e in events] == [r["iteration"] for r in rows]
+        assert [e.value for e in events] == pytest.approx([r[key] for r in rows], rel=1e-6)  # stored as float32

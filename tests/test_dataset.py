@@ -30,7 +30,7 @@ def test_round_trip_concatenates_shards_in_order(tmp_path):
 
 def test_storage_is_at_most_5_kb_per_sample(tmp_path):
     x, y = _samples(100)
-    nbytes = save_shard(tmp_path / "s.pkl", "path2d", 1, x, y)
+    nbytes = len(save_shard(tmp_path / "s.pkl", "path2d", 1, x, y))
     assert nbytes / 100 <= 5000
 
 

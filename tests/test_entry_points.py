@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # runs the entry points in subprocesses
 ROOT = Path(__file__).resolve().parents[1]
 TASK_SCRIPTS = [
     "path2d/dagger_path2d.py",

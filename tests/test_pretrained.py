@@ -14,6 +14,7 @@ from common.rollout import evaluate, policy_actor
 from franka_pick.task import TASK as FRANKA
 from path2d.task import TASK as PATH2D
 
+pytestmark = pytest.mark.slow  # runs the entry points in subprocesses
 ROOT = Path(__file__).resolve().parents[1]
 # (task, checkpoint, episodes, least successes): seeds 0..episodes-1, held out from training.
 COMMITTED = [

@@ -12,6 +12,7 @@ import pytest
 from common.checkpoint import load_checkpoint
 from common.dataset import load_shard
 
+pytestmark = pytest.mark.slow  # runs the entry points in subprocesses
 ROOT = Path(__file__).resolve().parents[1]
 ITERATIONS = 4
 FLAGS = [
