@@ -98,6 +98,25 @@ def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
+def run_script(
+    config: type[C],
+    description: str,
+    prog: str,
+    body: Callable[[C], object],
+    errors: tuple[type[BaseException], ...],
+) -> None:
+    """A whole entry script: parse `config` from the command line, run `body` on it, each expected error one line.
+
+    Args:
+        config: the script's Config dataclass.
+        description: its --help line.
+        prog: its name in messages.
+        body: what it does with the parsed Config.
+        errors: the exceptions that end it with one line and exit code 2 (see guarded).
+    """
+    guarded(lambda: body(parse_config(config, description, prog=prog)), errors, prog)
+
+
 def check_minimum(cfg: Any, minimum: float, *names: str) -> None:
     """Raise ValueError naming the flag when one of the fields `names` of `cfg` is below `minimum`."""
     for name in names:

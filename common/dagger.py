@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from common.beta import SCHEDULES, beta_schedule
 from common.checkpoint import CheckpointError
-from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range, guarded, parse_config, show_log
+from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range, run_script, show_log
 from common.dataset import AggregatedDataset, DatasetError
 from common.env_pool import EnvPool
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
@@ -375,12 +375,12 @@ def dagger_main(task: Task, config: type[DaggerConfig], description: str, prog: 
         prog: the script's name in messages.
     """
 
-    def main() -> None:
-        cfg = parse_config(config, description, prog=prog)
+    def train(cfg: DaggerConfig) -> None:
         show_log(cfg.verbose)
         run_dagger(task, cfg)
 
-    guarded(main, (DatasetError, CheckpointError, ValueError, OSError, RunLockedError, FloatingPointError), prog)
+    errors = (DatasetError, CheckpointError, ValueError, OSError, RunLockedError, FloatingPointError)
+    run_script(config, description, prog, train, errors)
 
 
 def format_row(row: dict[str, Any]) -> str:

@@ -13,7 +13,7 @@ class ImagePolicy(nn.Module):
     (CoordConv), which makes "where is the robot" easy to read off for the dense layers.
 
     Args:
-        in_channels: image channels (1 for grayscale, k for a stack of k frames).
+        in_channels: image channels (1: the tasks' observations are grayscale).
         image_size: side of the square input image.
         action_dim: width of the action.
         action_scale: the head's outputs are multiplied by it, so that it predicts O(1) values.

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from common.checkpoint import CheckpointError, load_policy
-from common.cli import SEED_LIMIT, arg, check_choices, check_range, guarded, parse_config
+from common.cli import SEED_LIMIT, arg, check_choices, check_range, run_script
 from common.env_pool import EnvPool
 from common.fileio import atomic_write_bytes, check_writable
 from common.plots import plot_error_curves
@@ -76,17 +76,13 @@ def demo_main(task: Task, config: type[DemoConfig], description: str, prog: str)
         prog: the script's name in messages.
     """
 
-    def main() -> None:
-        cfg = parse_config(config, description, prog=prog)
-        play(
-            task,
-            cfg.env_kwargs(),
-            lambda env: expert_actor(task.make_expert(env, **cfg.expert_kwargs())),
-            cfg,
-            label=cfg.label(),
-        )
+    def demo(cfg: DemoConfig) -> None:
+        def make_actor(env: gym.Env) -> Actor:
+            return expert_actor(task.make_expert(env, **cfg.expert_kwargs()))
 
-    guarded(main, (ValueError, OSError, RuntimeError), prog)
+        play(task, cfg.env_kwargs(), make_actor, cfg, label=cfg.label())
+
+    run_script(config, description, prog, demo, (ValueError, OSError, RuntimeError))
 
 
 @dataclass
@@ -111,8 +107,7 @@ def replay_main(task: Task, description: str, prog: str, config: type[ReplayConf
         config: ReplayConfig or a task's subclass with flags for cfg.env_overrides().
     """
 
-    def main() -> None:
-        cfg = parse_config(config, description, prog=prog)
+    def replay(cfg: ReplayConfig) -> None:
         policy, ckpt = load_policy(cfg.model, task)
         device = resolve_device(cfg.device)
         policy.to(device)
@@ -131,7 +126,7 @@ def replay_main(task: Task, description: str, prog: str, config: type[ReplayConf
 
         play(task, env_kwargs, make_actor, cfg, label=cfg.model)
 
-    guarded(main, (CheckpointError, ValueError, OSError, RuntimeError), prog)
+    run_script(config, description, prog, replay, (CheckpointError, ValueError, OSError, RuntimeError))
 
 
 def play(
