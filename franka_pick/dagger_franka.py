@@ -4,14 +4,17 @@ python -m franka_pick.dagger_franka                   # b = 0.9, T = 200, lr = 1
 python franka_pick/dagger_franka.py                   # the same, run as a file
 python -m franka_pick.dagger_franka --beta-base 0.3   # the report's b, which learns far less here
 python -m franka_pick.dagger_franka --variant sort --models-dir models/franka_sort --data-dir data/franka_sort
+python -m franka_pick.dagger_franka --success placed --models-dir models/franka_place --data-dir data/franka_place
 python -m franka_pick.dagger_franka --help            # every flag and its default
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
+signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load ends quietly; main() takes over
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
@@ -20,7 +23,7 @@ from dataclasses import dataclass
 from common.cli import arg, new_default
 from common.dagger import DaggerConfig, dagger_main
 from common.task import TaskKwargs
-from franka_pick.env import GOAL_MODES, VARIANTS
+from franka_pick.env import GOAL_MODES, MAX_STEPS, SUCCESS_MODES, VARIANTS
 from franka_pick.task import TASK
 
 
@@ -45,6 +48,12 @@ class Config(DaggerConfig):
     )
     obj_range: float = arg(0.15, "the cube starts at 0 <= x <= range, -range <= y <= range (metres)")
     distance_threshold: float = arg(0.05, "e: success when the cube is this close to the goal (metres)")
+    success: str = arg(
+        "near",
+        f"near: the cube's centre within e of the goal, even in the fingers (the report's; {MAX_STEPS['near']}-step "
+        f"episodes); placed: put down there, at rest and let go ({MAX_STEPS['placed']}-step episodes)",
+        choices=SUCCESS_MODES,
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -56,13 +65,14 @@ class Config(DaggerConfig):
             raise ValueError(f"--distance-threshold must be positive, got {self.distance_threshold}")
 
     def task_kwargs(self) -> TaskKwargs:
-        """The env's image size, start range, success radius, variant and goal mode; the CNN's image size."""
+        """The env's image size, start range, success radius and criterion, variant, goal mode; the CNN's image size."""
         env = {
             "image_size": self.image_size,
             "obj_range": self.obj_range,
             "distance_threshold": self.distance_threshold,
             "variant": self.variant,
             "goal_mode": self.goal_mode,
+            "success": self.success,
         }
         return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size})
 

@@ -3,22 +3,25 @@
 python -m franka_pick.demo_expert --episodes 200 --seed 0 --json expert.json
 python franka_pick/demo_expert.py --episodes 15   # the same, run as a file
 python -m franka_pick.demo_expert --variant sort --episodes 200 --seed 0
+python -m franka_pick.demo_expert --success placed --episodes 200 --seed 0   # put down and let go
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
+signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load ends quietly; main() takes over
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from dataclasses import dataclass
 from typing import Any
 
-from common.cli import arg
+from common.cli import new_default
 from common.replay import DemoConfig, demo_main
-from franka_pick.env import GOAL_MODES, VARIANTS
+from franka_pick.dagger_franka import Config as TrainConfig
 from franka_pick.task import TASK
 
 
@@ -26,21 +29,21 @@ from franka_pick.task import TASK
 class Config(DemoConfig):
     """Expert demonstrations."""
 
-    image_size: int = arg(64, "side of the observation image, pixels")
-    variant: str = arg(
-        "pick", "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal", choices=VARIANTS
-    )
-    goal_mode: str = arg(
-        "fixed",
-        "fixed: the goal at (0.2, 0); random: a new goal on the table each episode (pick only)",
-        choices=GOAL_MODES,
-    )
+    image_size: int = new_default(TrainConfig, "image_size", 64)
+    variant: str = new_default(TrainConfig, "variant", "pick")
+    goal_mode: str = new_default(TrainConfig, "goal_mode", "fixed")
+    success: str = new_default(TrainConfig, "success", "near")
 
     def label(self) -> str:
         return "FSM expert"
 
     def env_kwargs(self) -> dict[str, Any]:
-        return {"image_size": self.image_size, "variant": self.variant, "goal_mode": self.goal_mode}
+        return {
+            "image_size": self.image_size,
+            "variant": self.variant,
+            "goal_mode": self.goal_mode,
+            "success": self.success,
+        }
 
 
 def main() -> None:

@@ -43,6 +43,29 @@ MIN_START_TO_GOAL = 0.1
 SORT_GOALS = {"cube": (0.2, 0.07, OBJECT_SIZE / 2), "sphere": (0.2, -0.07, OBJECT_SIZE / 2)}
 ROBOT_BASE = (-0.6, 0.0, 0.0)
 MAX_EE_STEP = 0.05  # panda-gym's Panda: the arm target moves at most 0.05 m per unit of action
+# When an episode succeeds. "near": the cube's centre is within the success radius of the goal's,
+# the report's criterion, met while the cube is still carried in the fingers some centimetres above
+# the square. "placed": the cube has been put down there and let go (see FrankaPickEnv._placed).
+SUCCESS_MODES = ("near", "placed")
+# Episode lengths by criterion. 50 is the report's. The FSM expert placed by the placed criterion
+# in 23 steps on average and 30 at most on seeds 0-199 (python -m bench.franka_place), so 80 gives a
+# student more than twice the expert's slowest episode, time to fetch a dropped cube again.
+MAX_STEPS = {"near": 50, "placed": 80}
+# The placed criterion, with numbers read off the expert's episodes (seeds 0-199):
+# - on the goal: the cube's centre within the success radius of the goal's, as for "near";
+# - lying on the table: its centre within 3 mm of its resting height, OBJECT_SIZE / 2 (a placed cube
+#   read 0.3 mm below it at most); a cube held above the table, propped on a finger or tipped onto
+#   an edge (8 mm higher) is not lying there;
+# - at rest: its centre slower than 1 cm/s (0.4 mm per step). A carried cube moves at 0.3-1 m/s and
+#   one let go of slides or bounces at 0.1 m/s and more for a step or two; one lying still reads 0;
+# - let go: no link of the robot touches it and the fingers are open wider than the cube by 5 mm, so
+#   closed fingers resting beside or on top of it do not count (they open to 8 cm);
+# - all of it for PLACED_STEPS consecutive steps (0.2 s): a cube still rocking, or nudged by the
+#   rising fingers, does not pass on one lucky step.
+PLACED_HEIGHT_TOLERANCE = 0.003
+PLACED_MAX_SPEED = 0.01
+PLACED_MIN_FINGERS = OBJECT_SIZE + 0.005
+PLACED_STEPS = 5
 # The end effector's aim is kept in this box (metres), which the camera sees: a student that
 # steers away cannot take the fingers out of the image, from where it could not find its way back.
 WORKSPACE_LOW = (-0.05, -0.22, 0.0)
@@ -299,7 +322,7 @@ class FrankaPickEnv(gym.Env):
 
     Args:
         image_size: side of the square observation image, in pixels.
-        max_steps: steps before the episode is truncated.
+        max_steps: steps before the episode is truncated; None: MAX_STEPS of the success criterion.
         obj_range: the cube starts uniformly at 0 <= x <= obj_range, -obj_range <= y <= obj_range.
         distance_threshold: success when the cube centre is closer than this to the goal.
         render_mode: None, "rgb_array" (render() returns a `render_size` RGB frame) or "human"
@@ -310,6 +333,8 @@ class FrankaPickEnv(gym.Env):
             (OVERVIEW_CAMERA, the whole arm, object and goal) or "both" side by side.
         variant: "pick" (the cube to the goal) or "sort" (a cube or a sphere, each to its own goal).
         goal_mode: "fixed" (DEFAULT_GOAL), or "random": the pick variant's goal square is drawn anew each episode.
+        success: "near" (the cube's centre within `distance_threshold` of the goal, even in the
+            fingers: the report's criterion) or "placed" (put down there and let go, see `_placed`).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
@@ -317,7 +342,7 @@ class FrankaPickEnv(gym.Env):
     def __init__(
         self,
         image_size: int = 64,
-        max_steps: int = 50,
+        max_steps: int | None = None,
         obj_range: float = 0.15,
         distance_threshold: float = 0.05,
         render_mode: str | None = None,
@@ -326,13 +351,17 @@ class FrankaPickEnv(gym.Env):
         render_view: str = "policy",
         variant: str = "pick",
         goal_mode: str = "fixed",
+        success: str = "near",
     ) -> None:
         # PyBullet's GUI needs an X server; without one it does not fail but ends the whole process.
         check_env_args(self.metadata["render_modes"], render_mode, image_size, ("DISPLAY",))
         if render_view not in RENDER_VIEWS:
             raise ValueError(f"render_view must be one of {', '.join(RENDER_VIEWS)}, got {render_view!r}")
+        if success not in SUCCESS_MODES:
+            raise ValueError(f"success must be one of {', '.join(SUCCESS_MODES)}, got {success!r}")
+        self.success = success
         self.image_size = int(image_size)
-        self.max_steps = int(max_steps)
+        self.max_steps = MAX_STEPS[success] if max_steps is None else int(max_steps)
         self.render_size = int(render_size)
         self.camera = camera or Camera()
         self.render_view = render_view
@@ -356,6 +385,7 @@ class FrankaPickEnv(gym.Env):
         self.observation_space = gym.spaces.Box(0, 255, (1, self.image_size, self.image_size), np.uint8)
         self.action_space = self.robot.action_space
         self._steps = 0
+        self._placed_steps = 0  # consecutive steps the cube has lain placed (see _placed)
 
     @property
     def distance_threshold(self) -> float:
@@ -383,14 +413,15 @@ class FrankaPickEnv(gym.Env):
             self.robot.reset()
             self.scene.reset((options or {}).get("object_xy"), (options or {}).get("shape"))
         self._steps = 0
-        return self._get_obs(), self._info()
+        self._placed_steps = 0
+        return self._get_obs(), self._info(self._placed())
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply the end-effector action for one step (0.04 s), its aim kept in the workspace box.
 
         Returns:
             (observation, reward, terminated, truncated, info): reward is panda-gym's sparse one,
-            0 on success and -1 otherwise; terminated on success.
+            0 on success and -1 otherwise; terminated on success, by the `success` criterion.
         """
         a = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
         if not np.all(np.isfinite(a)):
@@ -402,17 +433,21 @@ class FrankaPickEnv(gym.Env):
         self.robot.set_action(a)
         self.sim.step()
         self._steps += 1
-        info = self._info()
+        placed = self._placed()
+        self._placed_steps = self._placed_steps + 1 if placed else 0
+        info = self._info(placed)
         terminated = info["success"]
         truncated = not terminated and self._steps >= self.max_steps
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), 0.0 if terminated else -1.0, terminated, truncated, info
 
-    def _info(self) -> dict[str, Any]:
+    def _info(self, placed: bool) -> dict[str, Any]:
+        """The true state; `placed` is whether the cube lies placed at this step (see _placed)."""
         obj = self.sim.get_base_position("object")
         goal = self.scene.get_goal()
         distance = float(np.linalg.norm(obj - goal))
+        near = distance < self.scene.distance_threshold
         return {
             "ee": self.robot.get_ee_position(),
             "fingers": float(self.robot.get_fingers_width()),
@@ -421,8 +456,27 @@ class FrankaPickEnv(gym.Env):
             "distance": distance,
             "grasp": self._grasped(),
             "shape": self.scene.shape,
-            "success": distance < self.scene.distance_threshold,
+            "placed": placed,
+            "success": near if self.success == "near" else self._placed_steps >= PLACED_STEPS,
         }
+
+    def _placed(self) -> bool:
+        """Whether the cube lies placed on the goal at this step (the "placed" criterion, once held PLACED_STEPS steps).
+
+        That is: its centre within the success radius of the goal's and within PLACED_HEIGHT_TOLERANCE
+        of its resting height, slower than PLACED_MAX_SPEED, touched by no link of the robot, and
+        the fingers open wider than PLACED_MIN_FINGERS.
+        """
+        client = self.sim.physics_client
+        robot, obj = self.sim._bodies_idx["panda"], self.sim._bodies_idx["object"]
+        position = self.sim.get_base_position("object")
+        return bool(
+            np.linalg.norm(position - self.scene.get_goal()) < self.scene.distance_threshold
+            and abs(position[2] - OBJECT_SIZE / 2) < PLACED_HEIGHT_TOLERANCE
+            and np.linalg.norm(client.getBaseVelocity(obj)[0]) < PLACED_MAX_SPEED
+            and self.robot.get_fingers_width() > PLACED_MIN_FINGERS
+            and not client.getContactPoints(bodyA=robot, bodyB=obj)
+        )
 
     def _grasped(self) -> bool:
         """Whether both fingers touch the cube."""

@@ -6,14 +6,23 @@ Units are the env's: metres, one step 0.04 s. The action is panda-gym's end-effe
 The phase is not remembered between calls but read off the state every time, because DAgger
 asks the expert about states that the student, not the expert, produced:
 
-    RELEASE_OBJECT  the cube is within the success radius of the goal: open the fingers and rise
-                    (FrankaPickEnv ends the episode as the cube gets there);
+    RELEASE_OBJECT  the cube is within the success radius of the goal and not held, or held but
+                    lowered onto the table near the goal's centre: open the fingers, and once they
+                    are open or away from the cube, rise above it;
     MOVE_TO_GOAL    the cube is held (both fingers touch it and it is within a cube's edge of
-                    the fingers' centre): carry it at `carry_height` over the goal and lower it;
+                    the fingers' centre): carry it at `carry_height` over the goal and lower it
+                    onto the table;
     GRAB_OBJECT     the fingers' centre is at the cube's: close them;
     MOVE_TO_OBJECT  otherwise: open the fingers, fly over the cube, descend onto it.
 
 A cube that drops out of the fingers is therefore fetched again without any bookkeeping.
+
+Under the env's success criterion "placed" the expert lowers the held cube onto the table before
+it lets go, and slows down to do so. Its actions differ from those it took before that criterion
+existed only where the cube is inside the success radius and held, or has the fingers around it:
+under the default criterion, "near", an episode has ended there. A "near" episode meets the radius
+only at its start, with a cube drawn inside it (--obj-range above 0.15): lying on the table away
+from the fingers, where the expert opens them and rises, as it always did.
 """
 
 from __future__ import annotations
@@ -51,9 +60,16 @@ class FSMExpert:
             fingers close (m).
         descent_slope: while descending, the target height above the cube grows by this many
             metres per metre of horizontal offset, so the fingers come down only once aligned.
-        open_width: finger opening below which the gripper does not descend onto the cube (m).
-        max_speed: largest norm of the move command (dx, dy, dz); the command is (target - ee) / MAX_EE_STEP
-            scaled down to it.
+        open_width: finger opening below which the gripper does not descend onto the cube, nor
+            rise from a cube it lets go of (m).
+        place_height: height of a held cube's centre above its resting height on the table below
+            which the cube counts as lowered and is let go (m).
+        place_tolerance: horizontal offset of a held, lowered cube from the goal's centre below
+            which it is let go; further out it is carried towards the centre (m).
+        place_speed: largest norm of the move command while a held cube is inside the success
+            radius: a cube put down at full speed slid up to 2 cm after it was let go.
+        max_speed: largest norm of the move command (dx, dy, dz) elsewhere; the command is
+            (target - ee) / MAX_EE_STEP scaled down to it.
     """
 
     object_size: float = OBJECT_SIZE
@@ -64,15 +80,19 @@ class FSMExpert:
     height_tolerance: float = 0.015
     descent_slope: float = 3.0
     open_width: float = 0.06
+    place_height: float = 0.005
+    place_tolerance: float = 0.025
+    place_speed: float = 0.3
     max_speed: float = 1.0
 
     def phase(self, info: dict[str, Any]) -> Phase:
         """The phase at the state described by `info`."""
         ee, obj, goal = (np.asarray(info[k], dtype=np.float64) for k in ("ee", "object", "goal"))
-        if np.linalg.norm(obj - goal) < self.distance_threshold:
-            return Phase.RELEASE_OBJECT
         offset = obj - ee
-        if bool(info["grasp"]) and np.linalg.norm(offset) < self.object_size:
+        held = bool(info["grasp"]) and np.linalg.norm(offset) < self.object_size
+        if np.linalg.norm(obj - goal) < self.distance_threshold and (not held or self._lowered(obj, goal)):
+            return Phase.RELEASE_OBJECT
+        if held:
             return Phase.MOVE_TO_GOAL
         if np.linalg.norm(offset[:2]) < self.align_tolerance and abs(offset[2]) < self.height_tolerance:
             return Phase.GRAB_OBJECT
@@ -82,11 +102,17 @@ class FSMExpert:
         """The expert's action (dx, dy, dz, gripper) at the state described by `info` (float32, shape (4,))."""
         ee, obj, goal = (np.asarray(info[k], dtype=np.float64) for k in ("ee", "object", "goal"))
         phase = self.phase(info)
+        limit = self.max_speed
         if phase is Phase.RELEASE_OBJECT:
             target, gripper = np.array([ee[0], ee[1], obj[2] + self.hover_height]), 1.0
+            if np.linalg.norm(obj - ee) < self.object_size and float(info["fingers"]) < self.open_width:
+                # Around the cube and not yet open: rising would lift it again, so stay while they open.
+                target = ee.copy()
         elif phase is Phase.MOVE_TO_GOAL:
             # Held cube: the offset of the cube from the fingers is kept, so the cube goes where aimed.
             target, gripper = self._approach(goal, obj, self.carry_height) + (ee - obj), -1.0
+            if np.linalg.norm(obj - goal) < self.distance_threshold:
+                limit = self.place_speed
         elif phase is Phase.GRAB_OBJECT:
             target, gripper = obj, -1.0
         else:
@@ -96,9 +122,16 @@ class FSMExpert:
                 target[2] = max(target[2], obj[2] + self.hover_height)
         move = (target - ee) / MAX_EE_STEP
         speed = float(np.linalg.norm(move))
-        if speed > self.max_speed:
-            move *= self.max_speed / speed
+        if speed > limit:
+            move *= limit / speed
         return np.append(move, gripper).astype(np.float32)
+
+    def _lowered(self, obj: np.ndarray, goal: np.ndarray) -> bool:
+        """Whether a held cube is down on the table near the goal's centre, ready to be let go."""
+        return bool(
+            obj[2] - self.object_size / 2 < self.place_height
+            and np.linalg.norm(obj[:2] - goal[:2]) < self.place_tolerance
+        )
 
     def _approach(self, destination: np.ndarray, current: np.ndarray, height: float) -> np.ndarray:
         """Where to aim `current` to reach `destination` from above: over it, then down once aligned.

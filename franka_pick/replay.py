@@ -4,13 +4,17 @@ python -m franka_pick.replay models/franka_pick/pretrained.pth --episodes 15 --s
 python franka_pick/replay.py models/franka_pick/pretrained.pth   # the same, run as a file
 python -m franka_pick.replay models/franka_pick/pretrained.pth --video run.gif --video-camera both
 python -m franka_pick.replay models/franka_pick/pretrained.pth --goal-mode random --episodes 200   # new goals
+python -m franka_pick.replay models/franka_pick/pretrained_place.pth --episodes 200 --seed 0   # placed, as trained
+python -m franka_pick.replay models/franka_pick/pretrained.pth --success placed --episodes 200   # must let go too
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
+signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load ends quietly; main() takes over
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
@@ -19,7 +23,7 @@ from typing import Any
 
 from common.cli import arg
 from common.replay import ReplayConfig, replay_main
-from franka_pick.env import GOAL_MODES, RENDER_VIEWS
+from franka_pick.env import GOAL_MODES, RENDER_VIEWS, SUCCESS_MODES
 from franka_pick.task import TASK
 
 
@@ -30,6 +34,9 @@ class Config(ReplayConfig):
     goal_mode: str = arg(
         "", "goal to replay with instead of the checkpoint's: fixed or random", choices=("", *GOAL_MODES)
     )
+    success: str = arg(
+        "", "success criterion to replay with instead of the checkpoint's: near or placed", choices=("", *SUCCESS_MODES)
+    )
     video_camera: str = arg(
         "policy",
         "what --video records: the policy's own camera, an overview of the arm, object and goal, or both side by side",
@@ -37,7 +44,8 @@ class Config(ReplayConfig):
     )
 
     def env_overrides(self) -> dict[str, Any]:
-        return {"render_view": self.video_camera, **({"goal_mode": self.goal_mode} if self.goal_mode else {})}
+        overrides = {"goal_mode": self.goal_mode, "success": self.success}
+        return {"render_view": self.video_camera, **{k: v for k, v in overrides.items() if v}}
 
 
 def main() -> None:

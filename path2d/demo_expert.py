@@ -18,10 +18,9 @@ if not __package__:  # run as a file: import the project from the repository roo
 from dataclasses import dataclass
 from typing import Any
 
-from common.cli import arg
+from common.cli import new_default
 from common.replay import DemoConfig, demo_main
-from path2d.expert import FORMULAS
-from path2d.layout import LAYOUT_MODES
+from path2d.dagger_path2d import Config as TrainConfig
 from path2d.task import TASK
 
 
@@ -29,11 +28,9 @@ from path2d.task import TASK
 class Config(DemoConfig):
     """Expert demonstrations."""
 
-    formula: str = arg("robust", "expert field: robust, or the report's formula as written", choices=FORMULAS)
-    layout_mode: str = arg(
-        "fixed", "world: the report's fixed layout, or random squares and goal each episode", choices=LAYOUT_MODES
-    )
-    image_size: int = arg(64, "side of the observation image, pixels")
+    formula: str = new_default(TrainConfig, "formula", "robust")
+    layout_mode: str = new_default(TrainConfig, "layout_mode", "fixed")
+    image_size: int = new_default(TrainConfig, "image_size", 64)
 
     def label(self) -> str:
         return f"APF expert ({self.formula})"

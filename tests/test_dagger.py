@@ -128,6 +128,7 @@ def test_training_configs_hand_their_settings_to_env_expert_and_policy():
         "distance_threshold": 0.05,
         "variant": "sort",
         "goal_mode": "fixed",
+        "success": "near",
     }
     assert kwargs.expert == {}
 

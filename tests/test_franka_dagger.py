@@ -6,7 +6,7 @@ import pytest
 from common.checkpoint import load_policy
 from common.dagger import collect, run_dagger
 from franka_pick.dagger_franka import Config
-from franka_pick.env import FrankaPickEnv
+from franka_pick.env import MAX_STEPS, FrankaPickEnv
 from franka_pick.task import TASK
 
 
@@ -46,8 +46,11 @@ def test_stored_camera_image_and_label_come_from_the_same_state():
     env.close()
 
 
-@pytest.mark.parametrize(("variant", "goal_mode"), [("pick", "fixed"), ("sort", "fixed"), ("pick", "random")])
-def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path, variant, goal_mode):
+@pytest.mark.parametrize(
+    ("variant", "goal_mode", "success"),
+    [("pick", "fixed", "near"), ("sort", "fixed", "near"), ("pick", "random", "near"), ("pick", "fixed", "placed")],
+)
+def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path, variant, goal_mode, success):
     cfg = Config(
         iterations=2,
         steps_per_iter=30,
@@ -61,6 +64,7 @@ def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path, var
         device="cpu",
         variant=variant,
         goal_mode=goal_mode,
+        success=success,
     )
     rows = run_dagger(TASK, cfg)
     assert [r["iteration"] for r in rows] == [1, 2] and rows[1]["beta"] == pytest.approx(0.9)
@@ -75,8 +79,17 @@ def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path, var
         "distance_threshold": 0.05,
         "variant": variant,
         "goal_mode": goal_mode,
+        "success": success,
     }
     assert ckpt["config"]["variant"] == variant and policy.head[-1].out_features == 4
+    env = TASK.make_env(**ckpt["env"])  # replay's env: the criterion and its episode length come back
+    assert env.success == success and env.max_steps == MAX_STEPS[success]
+    env.close()
+
+
+def test_success_flag_is_checked():
+    with pytest.raises(ValueError, match="success"):
+        Config(success="touched")
 
 
 def test_random_goal_is_refused_for_the_sort_task():

@@ -46,6 +46,7 @@ def test_passes_gymnasium_env_checker():
     check_env(FrankaPickEnv(), skip_render_check=True)
     # Not through gym.make: with a spec, check_env would also open render_mode="human", the GUI.
     check_env(FrankaPickEnv(render_mode="rgb_array"))
+    check_env(FrankaPickEnv(success="placed"), skip_render_check=True)
 
 
 def test_registered_spaces_and_info():
@@ -54,7 +55,7 @@ def test_registered_spaces_and_info():
     assert obs.shape == (1, 48, 48) and obs.dtype == np.uint8
     assert env.observation_space.shape == (1, 48, 48)
     assert env.action_space.shape == (4,) and np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
-    assert {"ee", "fingers", "object", "goal", "distance", "grasp", "success"} <= set(info)
+    assert {"ee", "fingers", "object", "goal", "distance", "grasp", "placed", "success"} <= set(info)
     np.testing.assert_allclose(info["goal"], (0.2, 0.0, OBJECT_SIZE / 2))
     env.close()
 

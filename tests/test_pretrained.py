@@ -23,6 +23,7 @@ COMMITTED = [
     (FRANKA, "models/franka_pick/pretrained.pth", 10, 8),
     (FRANKA, "models/franka_pick/pretrained_sort.pth", 10, 8),
     (FRANKA, "models/franka_pick/pretrained_random_goal.pth", 10, 8),
+    (FRANKA, "models/franka_pick/pretrained_place.pth", 10, 8),
 ]
 
 
@@ -116,3 +117,8 @@ def test_replay_evaluates_a_checkpoint_on_another_kind_of_world(tmp_path):
     )
     assert f"{results['fixed']['successes']}/3 successes" in fixed.stdout  # the checkpoint's own world
     assert results["fixed"]["final_errors"] != results["random"]["final_errors"]
+
+
+def test_place_policy_is_stored_with_the_placed_criterion():
+    _, ckpt = load_policy(ROOT / "models/franka_pick/pretrained_place.pth", FRANKA)
+    assert ckpt["env"]["success"] == "placed" and ckpt["config"]["success"] == "placed"
