@@ -2,15 +2,14 @@
 
 A run whose manifest says it completed with those settings is reused; an unfinished one is
 resumed; anything else in its folder is replaced. WORK_DIR/TASK/NAME/ holds the run's models/
-and data/ (as the training script writes them) and timing.json, the wall time of the call that
-trained it.
+and data/ (as the training script writes them), train.log (what its training printed) and
+timing.json, the training time of the call that finished it (bench/jobs.py, bench/ray_runs.py).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,8 @@ from common.task import Task
 
 # Config fields that neither the data nor the weights depend on; the cache key leaves them out.
 NOT_SETTINGS = (set(RESUME_MAY_CHANGE) - {"iterations"}) | {"models_dir", "data_dir"}
+LOG_FILE = "train.log"
+TIMING_FILE = "timing.json"
 
 
 def settings_key(config: dict[str, Any]) -> str:
@@ -35,8 +36,80 @@ def settings_key(config: dict[str, Any]) -> str:
 
 
 def _read_json(path: Path) -> Any:
-    """The file's JSON, or None when it does not exist."""
-    return json.loads(path.read_text()) if path.exists() else None
+    """The file's JSON, or None when it does not exist.
+
+    Raises:
+        ValueError: naming the file, when it is not JSON.
+    """
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"{path}: unreadable ({type(e).__name__}); delete its run folder to train it again") from None
+
+
+def place(task: str, cfg: DaggerConfig, work_dir: Path) -> DaggerConfig:
+    """`cfg` with its models_dir and data_dir in the run's cache folder, WORK_DIR/TASK/NAME.
+
+    Args:
+        task: the task's name.
+        cfg: the run's settings.
+        work_dir: the cache, one folder per task.
+    """
+    key = settings_key(asdict(cfg))
+    training = f"retrain{cfg.retrain_epochs}" if cfg.retrain_epochs else f"warm{cfg.train_steps}"
+    folder = work_dir / task / f"{cfg.beta_schedule}{cfg.beta_base:g}-{cfg.mixing}-{training}-seed{cfg.seed}-{key}"
+    return replace(cfg, models_dir=str(folder / "models"), data_dir=str(folder / "data"))
+
+
+def folder(cfg: DaggerConfig) -> Path:
+    """The cache folder of a config that `place` returned."""
+    return Path(cfg.models_dir).parent
+
+
+def progress(cfg: DaggerConfig) -> tuple[bool, int]:
+    """Whether the run's cache folder holds a run with these settings, and how many iterations it completed.
+
+    Args:
+        cfg: a config that `place` returned.
+
+    Returns:
+        (same settings, completed iterations): (False, 0) for an empty folder or another run's files.
+    """
+    path = Path(cfg.models_dir) / MANIFEST_FILE
+    manifest = _read_json(path)
+    if manifest is None:
+        return False, 0
+    if not (
+        isinstance(manifest, dict)
+        and isinstance(manifest.get("config"), dict)
+        and isinstance(manifest.get("completed_iterations"), int)
+    ):
+        raise ValueError(f"{path}: malformed run manifest; delete its run folder to train it again")
+    if settings_key(manifest["config"]) != settings_key(asdict(cfg)):
+        return False, 0
+    return True, manifest["completed_iterations"]
+
+
+def write_timing(cfg: DaggerConfig, seconds: float, resumed_after: int) -> None:
+    """Record the training time of the call that finished the run, and the iterations done before that call."""
+    timing = {"wall_seconds": seconds, "resumed_after_iteration": resumed_after}
+    atomic_write_bytes(folder(cfg) / TIMING_FILE, json.dumps(timing).encode())
+
+
+def train(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> None:
+    """Train `cfg`'s run in its cache folder, in this process, resuming it or replacing another run's files.
+
+    Args:
+        task: the task to train on.
+        cfg: a config that `place` returned.
+        stop_after: stop once this iteration is complete (default: the last).
+    """
+    same, done = progress(cfg)
+    resuming = f", resuming after iteration {done}" if done else ""
+    print(f"{task.name}: training {folder(cfg).name}{resuming}", flush=True)
+    run_dagger(task, replace(cfg, resume=same, overwrite=not same), stop_after)
 
 
 @dataclass
@@ -46,7 +119,7 @@ class Run:
     Attributes:
         cfg: its config, pointing at its models and data folders.
         rows: its metrics, one per iteration.
-        wall_seconds: wall time of the call that finished it; None if that was not recorded.
+        wall_seconds: training time of the call that finished it; None if that was not recorded.
         resumed_after: iterations that an earlier, interrupted call had done (not in wall_seconds).
     """
 
@@ -66,33 +139,15 @@ class Run:
         return self.models_dir.parent.name
 
 
-def train(task: Task, cfg: DaggerConfig, work_dir: Path) -> Run:
-    """Train `cfg`'s run in its cache folder, unless a complete run with these settings is there.
+def load(cfg: DaggerConfig) -> Run:
+    """The complete run of a config that `place` returned.
 
-    Args:
-        task: the task to train on.
-        cfg: the run's settings; its models_dir and data_dir are replaced by the cache folder's.
-        work_dir: the cache, one folder per task.
-
-    Returns:
-        The complete run.
+    Raises:
+        ValueError: the cache holds no complete run with these settings.
     """
-    key = settings_key(asdict(cfg))
-    training = f"retrain{cfg.retrain_epochs}" if cfg.retrain_epochs else f"warm{cfg.train_steps}"
-    name = f"{cfg.beta_schedule}{cfg.beta_base:g}-{cfg.mixing}-{training}-seed{cfg.seed}-{key}"
-    folder = work_dir / task.name / name
-    cfg = replace(cfg, models_dir=str(folder / "models"), data_dir=str(folder / "data"))
-    manifest = _read_json(folder / "models" / MANIFEST_FILE)
-    same = manifest is not None and settings_key(manifest["config"]) == key
-    done = manifest["completed_iterations"] if same else 0
-    timing_path = folder / "timing.json"
-    if done < cfg.iterations:
-        resuming = f", resuming after iteration {done}" if done else ""
-        print(f"{task.name}: training {folder.name}{resuming}", flush=True)
-        start = time.perf_counter()
-        run_dagger(task, replace(cfg, resume=same, overwrite=not same))
-        timing = {"wall_seconds": time.perf_counter() - start, "resumed_after_iteration": done}
-        atomic_write_bytes(timing_path, json.dumps(timing).encode())
-    timing = _read_json(timing_path) or {}
-    rows = [json.loads(line) for line in (folder / "models" / METRICS_FILE).read_text().splitlines()]
+    same, done = progress(cfg)
+    if not same or done < cfg.iterations:
+        raise ValueError(f"{folder(cfg)}: no complete run with these settings in the cache")
+    timing = _read_json(folder(cfg) / TIMING_FILE) or {}
+    rows = [json.loads(line) for line in (Path(cfg.models_dir) / METRICS_FILE).read_text().splitlines()]
     return Run(cfg, rows, timing.get("wall_seconds"), timing.get("resumed_after_iteration"))

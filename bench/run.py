@@ -2,6 +2,7 @@
 
     python -m bench.run                          # both tasks, every default (hours on a 2-core CPU)
     python -m bench.run --quick --tasks path2d   # a smoke check of the whole pipeline
+    python -m bench.run --ray auto               # the training runs on a Ray cluster (bench/ray_runs.py)
 
 Every training run is the task's own default command (path2d.dagger_path2d.Config,
 franka_pick.dagger_franka.Config) with only what a comparison varies changed: behaviour cloning
@@ -9,10 +10,15 @@ franka_pick.dagger_franka.Config) with only what a comparison varies changed: be
 of expert labels; DAgger mixes with blend or switch; the sweep varies b; the cost comparison
 retrains from scratch. Training seed s is --seed s, so seed 0 is the committed default run.
 
-Each run is cached under --work-dir in a folder named by a hash of its settings (bench/cache.py).
-A run whose run.json says it completed with those settings is reused; an unfinished one is
-resumed; so a rerun, or one after a kill, trains only what is missing. Evaluations are redone
-every time (bench/probes.py, bench/stats.py).
+A call first plans every run that its tasks need, then trains those missing (bench/jobs.py:
+--jobs processes at once, each with --threads-per-run torch threads, its output in its own
+train.log; or Ray tasks with --ray), then evaluates them. The weights depend on
+--threads-per-run, not on --jobs or --ray. Each run is cached under --work-dir in a folder named
+by a hash of its settings (bench/cache.py). A run whose run.json says it completed with those
+settings is reused; an unfinished one is resumed; so a rerun, or one after a kill, trains only
+what is missing. A run that fails is reported with its log and the others are trained; the
+call then stops with an error, before evaluating. Evaluations are redone every time
+(bench/probes.py, bench/stats.py).
 
 Test episodes use seeds 0..N-1, below the validation and collection seeds of training. Writes
 OUT/results.json (every number, and per task the date, command line, machine and settings of
@@ -28,6 +34,8 @@ from pathlib import Path
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
+import functools
+import os
 import shlex
 import statistics
 from dataclasses import asdict, dataclass, replace
@@ -38,25 +46,22 @@ import numpy as np
 import torch
 
 from bench import figures
-from bench.cache import NOT_SETTINGS, Run, train
+from bench.cache import NOT_SETTINGS, Run, load, place
 from bench.franka_render_speed import OURS, STOCK, compare
+from bench.jobs import Job, Runner, TrainingError, run_local, train_all, usable_cores
 from bench.probes import Probe, describe
 from bench.report import machine, read_results, summary, update_results
 from bench.stats import across_seeds, pool_curves, versus
+from bench.tasks import TASKS, TaskSpec
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
 from common.dagger import VALIDATION_SEED, DaggerConfig
 from common.dataset import AggregatedDataset, DatasetError
 from common.rollout import Actor, Episode, evaluate, expert_actor, policy_actor, resolve_device
-from common.task import Task
 from common.train import mse
-from franka_pick.dagger_franka import Config as FrankaConfig
-from franka_pick.task import TASK as FRANKA
-from path2d.dagger_path2d import Config as Path2DConfig
-from path2d.layout import Layout
-from path2d.task import TASK as PATH2D
 
 PROG = "python -m bench.run"
+LOCAL_ONLY = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # "0": Ray binds 127.0.0.1, as it does on a laptop
 METHODS = {  # name -> what it changes in the task's default training config
     "bc": {"beta_schedule": "constant", "beta_base": 1.0},
     "dagger_blend": {"mixing": "blend"},
@@ -85,33 +90,6 @@ QUICK_BENCH = {
 }
 
 
-@dataclass(frozen=True)
-class TaskSpec:
-    """How the benchmark trains and measures one task.
-
-    Attributes:
-        task: the task.
-        config: its training script's Config, whose defaults are the committed run.
-        flags: boolean info keys tracked per episode (Episode.ever, Episode.at_end).
-        position: info key of the robot's (x, y) for the visit heatmap; "" draws none.
-        world: the layout the heatmap is drawn on.
-        compare_speed: also time stock panda-gym against our env (bench/franka_render_speed.py).
-    """
-
-    task: Task
-    config: type[DaggerConfig]
-    flags: tuple[str, ...] = ()
-    position: str = ""
-    world: Layout | None = None
-    compare_speed: bool = False
-
-
-TASKS = {
-    "path2d": TaskSpec(PATH2D, Path2DConfig, position="robot", world=Layout()),
-    "franka_pick": TaskSpec(FRANKA, FrankaConfig, flags=("grasp",), compare_speed=True),
-}
-
-
 @dataclass
 class Config:
     """Reproduce the README's results."""
@@ -128,6 +106,20 @@ class Config:
     speed_steps: int = arg(300, "timed steps per env and round of the Franka speed comparison")
     speed_rounds: int = arg(3, "rounds of the Franka speed comparison; the median is kept")
     device: str = arg("auto", "torch device: auto (cuda when present), cpu, cuda")
+    jobs: int = arg(
+        0,
+        "training runs at once on this machine, each a process of --threads-per-run threads. 0: the usable "
+        f"cores (here {usable_cores()}) divided by --threads-per-run. Keep --jobs x --threads-per-run within the "
+        "cores (more only slows each run down) and --jobs x a run's memory within the machine's",
+    )
+    threads_per_run: int = arg(
+        1, "torch threads (and OMP_NUM_THREADS) of each training run: its weights depend on this, not on --jobs"
+    )
+    ray: str = arg(
+        "",
+        "train the runs as Ray tasks instead (pip install -r requirements-ray.txt): the cluster's address "
+        "HOST:PORT, auto (the cluster this machine belongs to) or local (a new Ray instance on this machine)",
+    )
     quick: bool = arg(
         False,
         f"smoke check: runs of {QUICK_TRAINING['iterations']} iterations of {QUICK_TRAINING['steps_per_iter']} steps "
@@ -155,7 +147,13 @@ class Config:
             "retrain_epochs",
             "speed_steps",
             "speed_rounds",
+            "threads_per_run",
         )
+        check_minimum(self, 0, "jobs")
+        if self.ray and self.jobs:
+            raise ValueError("--jobs is for this machine; on Ray, the cluster's CPUs set how many runs train at once")
+        if not self.ray:
+            self.jobs = self.jobs or max(1, usable_cores() // self.threads_per_run)
         if max(self.test_episodes, self.curve_episodes) > VALIDATION_SEED:
             raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
 
@@ -168,6 +166,58 @@ class Config:
 def base_config(spec: TaskSpec, cfg: Config) -> DaggerConfig:
     """The task's default training config (shrunk with --quick) that every run of the benchmark varies."""
     return replace(spec.config(), progress=False, device=cfg.device, **(QUICK_TRAINING if cfg.quick else {}))
+
+
+class RunPlan(NamedTuple):
+    """The training runs that one task's measurements need, placed in the cache (bench.cache.place).
+
+    Attributes:
+        methods: per method of METHODS, one run per training seed.
+        sweep: per b of SWEEP_BASES, one run per sweep seed.
+        retrain: the default run, retrained from scratch every iteration.
+    """
+
+    methods: dict[str, list[DaggerConfig]]
+    sweep: dict[float, list[DaggerConfig]]
+    retrain: DaggerConfig
+
+    def jobs(self, task: str) -> list[Job]:
+        """Every run of the plan, named for the progress lines."""
+        return (
+            [Job(task, method, c) for method, configs in self.methods.items() for c in configs]
+            + [Job(task, f"sweep b={b:g}", c) for b, configs in self.sweep.items() for c in configs]
+            + [Job(task, "retrain", self.retrain)]
+        )
+
+
+def plan(spec: TaskSpec, cfg: Config) -> RunPlan:
+    """The runs that measuring `spec`'s task needs: its default config with what each comparison varies."""
+    base = base_config(spec, cfg)
+
+    def run(seed: int, **changes: Any) -> DaggerConfig:
+        return place(spec.task.name, replace(base, seed=seed, **changes), Path(cfg.work_dir))
+
+    return RunPlan(
+        methods={method: [run(s, **changes) for s in range(cfg.train_seeds)] for method, changes in METHODS.items()},
+        sweep={
+            b: [run(s, beta_schedule="exponential", beta_base=b) for s in range(cfg.sweep_seeds)] for b in SWEEP_BASES
+        },
+        retrain=run(0, retrain_epochs=cfg.retrain_epochs),
+    )
+
+
+def runner(cfg: Config) -> Runner:
+    """What trains the runs: processes on this machine, or Ray tasks with --ray."""
+    if not cfg.ray:
+        return functools.partial(run_local, parallel=cfg.jobs, threads=cfg.threads_per_run)
+    try:
+        if cfg.ray == "local":
+            # Ray reads this on import: a cluster of this machine alone listens on the loopback address only.
+            os.environ.setdefault(LOCAL_ONLY, "0")
+        from bench import ray_runs  # Ray is an optional dependency (requirements-ray.txt)
+    except ModuleNotFoundError as e:
+        raise ValueError(f"--ray needs {e.name}: pip install -r requirements-ray.txt") from None
+    return functools.partial(ray_runs.run_on_ray, address=cfg.ray, threads=cfg.threads_per_run)
 
 
 class TestEpisodes(NamedTuple):
@@ -183,7 +233,7 @@ class TestEpisodes(NamedTuple):
 
 
 class TaskBench:
-    """Trains (or reuses) and measures every run of one task, on one env and expert."""
+    """Measures the trained runs of one task, on one env and expert."""
 
     def __init__(self, spec: TaskSpec, cfg: Config) -> None:
         self.spec, self.cfg = spec, cfg
@@ -194,10 +244,6 @@ class TaskBench:
         self.device = resolve_device(cfg.device)
         self.work_dir = Path(cfg.work_dir)
         self._tests: dict[Path, TestEpisodes] = {}  # models folder -> its best.pth's test episodes
-
-    def run(self, seed: int, **changes: Any) -> Run:
-        """The cached run of the default config with `changes` and this training seed."""
-        return train(self.spec.task, replace(self.base, seed=seed, **changes), self.work_dir)
 
     def episodes(self, act: Actor, seeds: range, keep_states: bool = False) -> tuple[list[Episode], Probe]:
         """Run `act` on these seeds, asking the expert about every state."""
@@ -262,25 +308,28 @@ class TaskBench:
             )
         return rows
 
-    def measure(self, out: Path) -> dict[str, Any]:
+    def measure(self, runs_plan: RunPlan, out: Path) -> dict[str, Any]:
         """Every measurement of this task; writes its figures to `out`.
+
+        Args:
+            runs_plan: the task's runs, all trained.
+            out: the folder of the figures.
 
         Returns:
             The task's part of results.json.
         """
         name, cfg = self.spec.task.name, self.cfg
-        seeds = range(cfg.train_seeds)
-        runs = {method: [self.run(s, **changes) for s in seeds] for method, changes in METHODS.items()}
+        runs = {method: [load(c) for c in configs] for method, configs in runs_plan.methods.items()}
         expert = self.test(expert_actor(self.expert))
         tests = {method: [self.test_run(r) for r in rs] for method, rs in runs.items()}
         methods = {"expert": expert.stats} | {m: across_seeds([t.stats for t in ts]) for m, ts in tests.items()}
         states = self.expert_states()
         curves = {method: pool_curves([self.curve(r, states) for r in runs[method]]) for method in CURVE_METHODS}
-        sweep = []
-        for b in SWEEP_BASES:
-            sweep_runs = [self.run(s, beta_schedule="exponential", beta_base=b) for s in range(cfg.sweep_seeds)]
-            sweep.append({"beta_base": b, **across_seeds([self.test_run(r).stats for r in sweep_runs])})
-        default, retrain = runs["dagger_blend"][0], self.run(0, retrain_epochs=cfg.retrain_epochs)
+        sweep = [
+            {"beta_base": b, **across_seeds([self.test_run(load(c)).stats for c in configs])}
+            for b, configs in runs_plan.sweep.items()
+        ]
+        default, retrain = runs["dagger_blend"][0], load(runs_plan.retrain)
         costs = self.costs(runs["dagger_blend"], retrain)
         self.env.close()
         title = f"{name}, {cfg.train_seeds} seed(s) pooled"
@@ -347,11 +396,12 @@ def _cost(row: dict[str, Any]) -> dict[str, Any]:
 
 
 def benchmark(cfg: Config, command: str) -> dict[str, Any]:
-    """Measure every task of `cfg`, updating OUT/results.json after each one, and write the figures.
+    """Train the runs of every task of `cfg` that the cache lacks, then measure each task, updating OUT/results.json.
 
     Each task's entry records the date, command line, machine and settings of the call that
     evaluated it (a cached run's training times come from the call that trained it). Entries
-    of tasks this call does not measure are kept (bench.report.update_results).
+    of tasks this call does not measure are kept (bench.report.update_results). The figures go
+    beside results.json.
 
     Args:
         cfg: what to measure.
@@ -362,13 +412,15 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
     """
     path = Path(cfg.out) / "results.json"
     results = read_results(path)  # a file that cannot be updated stops the call before any training
-    for name in cfg.task_names:
+    plans = {name: plan(TASKS[name], cfg) for name in cfg.task_names}
+    train_all([job for name, runs_plan in plans.items() for job in runs_plan.jobs(name)], runner(cfg))
+    for name, runs_plan in plans.items():
         entry = {
             "date": datetime.now().astimezone().isoformat(timespec="seconds"),
             "command": command,
             "machine": machine(),
             "config": asdict(cfg),
-            **TaskBench(TASKS[name], cfg).measure(path.parent),
+            **TaskBench(TASKS[name], cfg).measure(runs_plan, path.parent),
         }
         results = update_results(path, name, entry)
     return results
@@ -384,4 +436,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError, OSError), PROG)
+    guarded(main, (FileExistsError, DatasetError, CheckpointError, ValueError, OSError, TrainingError), PROG)

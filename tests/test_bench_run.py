@@ -1,5 +1,6 @@
 import json
 from dataclasses import asdict
+from pathlib import Path
 
 import pytest
 
@@ -67,6 +68,7 @@ def _quick(tmp_path):
     return json.loads((tmp_path / "out" / "results.json").read_text())
 
 
+@pytest.mark.slow
 def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_path, capsys):
     # An earlier call measured franka_pick into the same file: this call keeps that entry.
     earlier = {"date": "earlier", "command": "python -m bench.run --tasks franka_pick", "methods": {}}
@@ -126,12 +128,12 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_
     assert "dagger_blend - bc" in printed and "expert         6/6" in printed
     assert "franka_pick" not in printed  # the summary shows only the tasks this call measured
     # 3 methods x 2 seeds, the sweep's other 4 b (b = 0.9 is DAgger blend's seed 0), the retrain run.
-    assert printed.count("path2d: training") == 11
+    assert printed.count(": training ") == 11
 
     # A second run trains nothing and, evaluating the same weights on the same seeds, finds the same numbers.
     weights = {p: p.stat().st_mtime_ns for p in (tmp_path / "work").rglob("*.pth")}
     again = _quick(tmp_path)
-    assert "path2d: training" not in capsys.readouterr().out
+    assert ": training " not in capsys.readouterr().out
     assert {p: p.stat().st_mtime_ns for p in (tmp_path / "work").rglob("*.pth")} == weights
     assert again["tasks"]["path2d"]["methods"] == methods and again["tasks"]["path2d"]["curves"] == t["curves"]
 
@@ -163,3 +165,14 @@ def test_without_a_results_file_there_are_no_tasks_yet(tmp_path):
 
 def test_each_task_is_measured_once():
     assert run.Config(tasks="path2d,franka_pick,path2d").task_names == ["path2d", "franka_pick"]
+
+
+@pytest.mark.parametrize("text", ["{not json", '{"config": [], "completed_iterations": "2"}'])
+def test_a_malformed_cache_manifest_is_refused_naming_it(tmp_path, text):
+    cfg = cache.place("path2d", Path2DConfig(), tmp_path)
+    manifest = Path(cfg.models_dir) / "run.json"
+    manifest.parent.mkdir(parents=True)
+    manifest.write_text(text)
+    with pytest.raises(ValueError, match="run.json: (unreadable|malformed run manifest)"):
+        cache.progress(cfg)
+    assert manifest.read_text() == text

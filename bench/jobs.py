@@ -1,0 +1,382 @@
+"""Training the benchmark's runs side by side: the local runner, and what it shares with bench/ray_runs.py.
+
+bench.run plans every run a call needs, hands those that the cache does not hold complete to a
+runner (`train_all`), then evaluates them all from the cache. A runner trains each `Job` in its
+cache folder (bench/cache.py), tells a `Board` how far each one is, and returns the jobs that
+failed, having trained the others.
+
+`run_local` starts --jobs worker processes (`python -m bench.jobs`), each training one run after
+another, so that each imports torch and the tasks once. Each sets --threads-per-run torch threads
+(torch.set_num_threads, and OMP_NUM_THREADS in its environment) before any torch work: torch's
+float sums depend on the thread count, so a run's weights depend on it and not on how many runs
+train beside it. Processes, not threads, because of the GIL and torch's process-wide state. What
+a run prints, Python's output and C's, goes to WORK_DIR/TASK/NAME/train.log. Its progress is read
+from its manifest, which it rewrites atomically after every iteration, so an interrupted call
+leaves every run resumable; a worker that dies fails its run only, and a fresh one takes the next.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import select
+import shutil
+import subprocess
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import NamedTuple, TextIO
+
+import torch
+
+from bench import cache
+from bench.tasks import TASKS
+from common.dagger import DaggerConfig
+
+ROOT = Path(__file__).resolve().parents[1]  # the repository root, which a run's process imports the project from
+POLL_SECONDS = 0.5
+
+
+@dataclass(frozen=True, eq=False)  # each job is itself: a key of the runners' tables
+class Job:
+    """One training run of the benchmark.
+
+    Attributes:
+        task: the task's name, a key of bench.tasks.TASKS.
+        label: what the comparison calls it (a method, a point of the beta sweep).
+        cfg: its settings, placed in its cache folder (bench.cache.place).
+    """
+
+    task: str
+    label: str
+    cfg: DaggerConfig
+
+    @property
+    def title(self) -> str:
+        """How progress lines and errors name it."""
+        return f"{self.task} {self.label} seed {self.cfg.seed}"
+
+    @property
+    def folder(self) -> Path:
+        """Its cache folder."""
+        return cache.folder(self.cfg)
+
+    @property
+    def log(self) -> Path:
+        """The file its training's output goes to."""
+        return self.folder / cache.LOG_FILE
+
+
+class Failure(NamedTuple):
+    """A job that did not complete, and why, on one line."""
+
+    job: Job
+    reason: str
+
+
+class TrainingError(RuntimeError):
+    """Some runs failed; the others were trained."""
+
+
+def usable_cores() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _clock(seconds: float) -> str:
+    """A duration as m:ss or h:mm:ss."""
+    minutes, secs = divmod(int(seconds), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes}:{secs:02d}"
+
+
+def _eta(elapsed: float, done: int, left: int) -> str:
+    """The time `left` more steps take at the pace of the `done` steps so far."""
+    return _clock(elapsed / done * left) if done else "?"
+
+
+@dataclass
+class _Live:
+    """What the board knows of a running job."""
+
+    start: float
+    first: int  # iterations complete when it started
+    done: int
+
+
+class Board:
+    """Live progress of the runs a call trains: one line per active run (iteration k/N, elapsed time, ETA) and a total.
+
+    On a terminal the lines are redrawn in place; elsewhere a line is printed when a run starts,
+    completes an iteration or ends.
+
+    Args:
+        jobs: the runs to train.
+        stream: where the lines go.
+    """
+
+    def __init__(self, jobs: list[Job], stream: TextIO) -> None:
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.runs = len(jobs)
+        self.left = sum(j.cfg.iterations - cache.progress(j.cfg)[1] for j in jobs)  # iterations still to train
+        self.ended = self.failed = self.iterations = 0
+        self.start_time = time.monotonic()
+        self._live: dict[Job, _Live] = {}
+        self._drawn = 0  # lines of the live block on the terminal
+        self._closed = False
+
+    def start(self, job: Job, done: int) -> None:
+        """`job` starts, with `done` iterations already complete."""
+        self._live[job] = _Live(time.monotonic(), done, done)
+        resuming = f", resuming after iteration {done}" if done else ""
+        self._event(f"{job.title}: training {job.folder.name}{resuming}", permanent=False)
+
+    def advance(self, job: Job, done: int) -> None:
+        """`job` has completed `done` iterations."""
+        live = self._live[job]
+        if done > live.done:
+            self.iterations += done - live.done
+            self.left -= done - live.done
+            live.done = done
+            self._event(self._line(job), permanent=False)
+
+    def end(self, job: Job, reason: str | None = None) -> None:
+        """`job` completed, or failed for `reason`."""
+        live = self._live.pop(job)
+        self.left -= job.cfg.iterations - live.done  # a failed run's iterations are left undone
+        self.ended += 1
+        if reason is None:
+            self._event(f"{job.title}: done in {_clock(time.monotonic() - live.start)}; {self._total()}")
+        else:
+            self.failed += 1
+            self._event(f"{job.title}: FAILED ({reason}); its log: {job.log}")
+
+    def redraw(self) -> None:
+        """Refresh the elapsed times and ETAs on a terminal."""
+        if self.tty:
+            self._event("")
+
+    def close(self) -> None:
+        """Replace the live block by the total."""
+        self._closed = True
+        self._event(self._total())
+
+    def _line(self, job: Job) -> str:
+        live = self._live[job]
+        elapsed = time.monotonic() - live.start
+        eta = _eta(elapsed, live.done - live.first, job.cfg.iterations - live.done)
+        return f"{job.title}: iteration {live.done}/{job.cfg.iterations}, {_clock(elapsed)} elapsed, ETA {eta}"
+
+    def _total(self) -> str:
+        elapsed = time.monotonic() - self.start_time
+        return (
+            f"{self.ended - self.failed}/{self.runs} runs done, {len(self._live)} running, {self.failed} failed; "
+            f"{_clock(elapsed)} elapsed, ETA {_eta(elapsed, self.iterations, self.left)}"
+        )
+
+    def _event(self, line: str, permanent: bool = True) -> None:
+        """Off a terminal, print `line` (if any). On one, redraw the live block, with `line` above it if permanent."""
+        if not self.tty:
+            if line:
+                print(line, file=self.stream, flush=True)
+            return
+        width = shutil.get_terminal_size().columns - 1  # a wrapped line in the block would break the cursor arithmetic
+        block = [] if self._closed else [self._line(job)[:width] for job in self._live] + [self._total()[:width]]
+        erase = f"\x1b[{self._drawn}F\x1b[J" if self._drawn else ""
+        kept = line + "\n" if permanent and line else ""
+        self.stream.write(erase + kept + "".join(b + "\n" for b in block))
+        self.stream.flush()
+        self._drawn = len(block)
+
+
+Runner = Callable[[list[Job], Board], list[Failure]]
+"""Trains the jobs, reporting to the board; returns those that failed."""
+
+
+def train_all(jobs: list[Job], runner: Runner) -> None:
+    """Train with `runner` the jobs that the cache does not hold complete, each folder once; show progress on stdout.
+
+    Raises:
+        TrainingError: naming the runs that failed and their logs, once the others are trained.
+    """
+    todo = {}
+    for job in jobs:
+        if job.folder not in todo and cache.progress(job.cfg) != (True, job.cfg.iterations):
+            todo[job.folder] = job
+    if not todo:
+        return
+    board = Board(list(todo.values()), sys.stdout)
+    failures = runner(list(todo.values()), board)
+    board.close()
+    if failures:
+        named = "; ".join(f"{f.job.title} ({f.reason}, log {f.job.log})" for f in failures)
+        raise TrainingError(f"{len(failures)} of {len(todo)} training runs failed: {named}")
+
+
+def _last_line(text: str) -> str:
+    """The last non-empty line of a log: the error, for a run that failed."""
+    lines = [line for line in text.splitlines() if line.strip()]
+    return lines[-1].strip()[:200] if lines else "no output"
+
+
+@contextlib.contextmanager
+def output_to(path: Path) -> Iterator[None]:
+    """Send this process's stdout and stderr, Python's and C's alike (PyBullet prints from C), to the end of `path`."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with path.open("ab") as log:
+            log.write(f"--- {datetime.now().astimezone().isoformat(timespec='seconds')}\n".encode())
+            log.flush()
+            os.dup2(log.fileno(), 1)
+            os.dup2(log.fileno(), 2)
+            yield
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        for fd, copy in zip((1, 2), saved, strict=True):
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+def one_line(error: BaseException) -> str:
+    """An error's type and the first line of its message."""
+    return f"{type(error).__name__}: {str(error).strip()}".splitlines()[0][:200]
+
+
+def train_here(task: str, cfg: DaggerConfig, stop_after: int | None = None) -> str | None:
+    """Train one run (up to iteration `stop_after`, default the last) in this process, its output going to its log.
+
+    Returns:
+        None, or why it failed, on one line (the traceback is in the log).
+    """
+    with output_to(cache.folder(cfg) / cache.LOG_FILE):
+        try:
+            cache.train(TASKS[task].task, cfg, stop_after)
+        except Exception as e:  # any error of one run is reported, and the others go on
+            traceback.print_exc()
+            return one_line(e)
+    return None
+
+
+class _Worker:
+    """A process on this machine that trains jobs one after another, so that it imports torch and the tasks once.
+
+    It reads a job per line on its stdin and answers on a pipe of its own. Outside a job its output
+    (PyBullet's banner on import, or why it could not start) goes to a pipe read only if it dies,
+    so that it does not break the progress lines.
+    """
+
+    def __init__(self, threads: int) -> None:
+        answers, write_end = os.pipe()
+        env = {
+            **os.environ,
+            "OMP_NUM_THREADS": str(threads),
+            "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
+        }
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "bench.jobs", str(threads), str(write_end)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            env=env,
+            pass_fds=(write_end,),
+            bufsize=0,  # a job is written whole or, to a process that died, not at all
+        )
+        os.close(write_end)
+        self.answers = os.fdopen(answers)
+        self.job: Job | None = None
+        self.since = 0.0  # when it took the job
+        self.resumed_after = 0  # the job's iterations complete before
+
+    def give(self, job: Job, done: int) -> None:
+        """Start training `job`, of which `done` iterations are complete."""
+        self.job, self.since, self.resumed_after = job, time.monotonic(), done
+        with contextlib.suppress(BrokenPipeError):  # it died: `answer` says why
+            self.process.stdin.write(json.dumps({"task": job.task, "config": asdict(job.cfg)}).encode() + b"\n")
+
+    def answer(self) -> str | None:
+        """Why its job failed (None: it did not), once `answers` is readable."""
+        line = self.answers.readline()
+        if line:
+            return json.loads(line)
+        code = self.process.wait()  # no answer: it died
+        how = f"signal {-code}" if code < 0 else f"exit code {code}"
+        detail = self.process.stderr.read().decode(errors="replace")  # what it printed outside a job
+        if "Traceback" not in detail:  # it died in the job, not before it (on an import, say)
+            detail = self.job.log.read_text(errors="replace") if self.job.log.exists() else ""
+        return f"its process died ({how}): {_last_line(detail)}"
+
+    def stop(self) -> None:
+        """End the process, whatever it is doing."""
+        self.process.terminate()
+        self.process.wait()
+        for stream in (self.process.stdin, self.process.stderr, self.answers):
+            stream.close()
+
+
+def run_local(jobs: list[Job], board: Board, parallel: int, threads: int) -> list[Failure]:
+    """Train the jobs on this machine, in `parallel` processes.
+
+    Args:
+        jobs: the runs, started in this order.
+        board: told of every start, iteration and end.
+        parallel: processes at once.
+        threads: torch threads of each.
+
+    Returns:
+        The jobs that failed. An interrupted call stops the others, which resume next time.
+    """
+    waiting, failures = list(jobs), []
+    workers = [_Worker(threads) for _ in range(min(parallel, len(jobs)))]
+    try:
+        while waiting or any(w.job for w in workers):
+            for worker in workers:
+                if worker.job is None and waiting:
+                    job = waiting.pop(0)
+                    done = cache.progress(job.cfg)[1]
+                    board.start(job, done)
+                    worker.give(job, done)
+            busy = [w for w in workers if w.job]
+            ready, _, _ = select.select([w.answers for w in busy], [], [], POLL_SECONDS)
+            for worker in busy:
+                board.advance(worker.job, cache.progress(worker.job.cfg)[1])
+                if worker.answers in ready:
+                    job, reason = worker.job, worker.answer()
+                    if reason:
+                        failures.append(Failure(job, reason))
+                    else:
+                        cache.write_timing(job.cfg, time.monotonic() - worker.since, worker.resumed_after)
+                    board.end(job, reason)
+                    worker.job = None
+                    if worker.process.poll() is not None:  # it died: a fresh one takes the next job
+                        worker.stop()
+                        workers[workers.index(worker)] = _Worker(threads)
+            board.redraw()
+    finally:
+        for worker in workers:
+            worker.stop()
+    return failures
+
+
+def _serve(threads: str, answers: str) -> None:
+    """The loop of a `_Worker`'s process: train each job read from stdin, answer on the file descriptor `answers`."""
+    torch.set_num_threads(int(threads))
+    with os.fdopen(int(answers), "w") as out:
+        for line in sys.stdin:
+            request = json.loads(line)
+            reason = train_here(request["task"], TASKS[request["task"]].config(**request["config"]))
+            out.write(json.dumps(reason) + "\n")
+            out.flush()
+
+
+if __name__ == "__main__":
+    _serve(*sys.argv[1:])

@@ -1,0 +1,115 @@
+"""bench.run --jobs: runs trained side by side, each in its own process, are those trained one after another."""
+
+import functools
+import io
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from bench import cache, jobs, run
+
+pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
+
+# Besides the *_seconds fields, results.json fields that say how fast something ran or what an earlier call trained.
+TIMING = ("steps_per_second", "resumed_after_iteration")
+
+
+def quick(tmp_path: Path, name: str, *flags: str) -> tuple[dict, Path]:
+    """bench.run --quick on path2d into tmp_path/name: (its results.json entry, its work dir)."""
+    out, work = tmp_path / name / "out", tmp_path / name / "work"
+    run.main(["--quick", "--tasks", "path2d", "--out", str(out), "--work-dir", str(work), *flags])
+    return json.loads((out / "results.json").read_text())["tasks"]["path2d"], work
+
+
+def numbers(entry: dict) -> dict:
+    """A results.json entry without the call's own details and without timing fields."""
+
+    def strip(x):
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if k not in TIMING and not k.endswith("_seconds")}
+        return [strip(v) for v in x] if isinstance(x, list) else x
+
+    return strip({k: v for k, v in entry.items() if k not in ("date", "command", "machine", "config")})
+
+
+def _files(work: Path, pattern: str) -> list[Path]:
+    return sorted(p.relative_to(work) for p in work.rglob(pattern))
+
+
+def assert_same_runs(work: Path, other: Path) -> None:
+    """Both caches hold the same runs, with the same weights and the same dataset shards."""
+    models = _files(work, "model_*.pth") + _files(work, "best.pth")
+    assert models and models == _files(other, "model_*.pth") + _files(other, "best.pth")
+    for path in models:
+        ours, theirs = (torch.load(w / path, weights_only=True)["state_dict"] for w in (work, other))
+        assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours), path
+    shards = _files(work, "iter_*.pkl")
+    assert shards and shards == _files(other, "iter_*.pkl")
+    assert all((work / s).read_bytes() == (other / s).read_bytes() for s in shards)
+
+
+def test_two_jobs_at_once_train_the_runs_of_one_at_a_time(tmp_path, capsys):
+    one, one_work = quick(tmp_path, "jobs1", "--jobs", "1")
+    capsys.readouterr()
+    two, two_work = quick(tmp_path, "jobs2", "--jobs", "2")
+    assert one["config"]["jobs"] == 1 and two["config"]["jobs"] == 2
+    assert numbers(two) == numbers(one)
+    assert_same_runs(one_work, two_work)
+    printed = capsys.readouterr().out
+    # Off a terminal: a line per start, iteration and end of each of the 11 runs, then the total.
+    assert printed.count(": training ") == 11 and printed.count(": iteration 2/2") == 11
+    assert printed.count(": done in ") == 11 and "11/11 runs done, 0 running, 0 failed" in printed
+    assert "iter   1 |" not in printed  # a run's own output goes to its log
+    logs = sorted((two_work / "path2d").glob(f"*/{cache.LOG_FILE}"))
+    assert len(logs) == 11 and all("done: 2 iterations" in log.read_text() for log in logs)
+
+
+def test_a_failed_run_is_reported_with_its_log_and_the_others_are_trained(tmp_path, capsys):
+    cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path))
+    bad, good = run.plan(run.TASKS["path2d"], cfg).jobs("path2d")[:2]
+    bad.folder.mkdir(parents=True)
+    Path(bad.cfg.models_dir).write_text("a file where the run's models folder should be")
+    with pytest.raises(jobs.TrainingError) as error:
+        jobs.train_all([bad, good], functools.partial(jobs.run_local, parallel=2, threads=1))
+    message = str(error.value)
+    assert "\n" not in message and message.startswith("1 of 2 training runs failed: path2d bc seed 0 (")
+    assert f"log {bad.log}" in message and "FileExistsError" in message
+    assert cache.progress(good.cfg) == (True, good.cfg.iterations)
+    assert "Traceback" in bad.log.read_text()
+    printed = capsys.readouterr().out
+    assert "path2d bc seed 0: FAILED (FileExistsError" in printed and f"its log: {bad.log}" in printed
+    assert "path2d bc seed 1: done in " in printed
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_on_a_terminal_the_live_lines_are_redrawn_in_place(tmp_path):
+    cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path))
+    first, second = run.plan(run.TASKS["path2d"], cfg).jobs("path2d")[:2]
+    screen = _Terminal()
+    board = jobs.Board([first, second], screen)
+    board.start(first, 0)
+    board.start(second, 0)
+    board.advance(first, 1)
+    board.end(first)
+    board.end(second, "it broke")
+    board.close()
+    text = screen.getvalue()
+    # Each redraw moves up over the lines drawn before (a line per running run, and the total) and clears them.
+    assert [text.count(f"\x1b[{n}F\x1b[J") for n in (1, 2, 3)] == [1, 2, 2]
+    assert "path2d bc seed 0: iteration 1/2, 0:00 elapsed, ETA 0:00\n" in text
+    assert f"path2d bc seed 1: FAILED (it broke); its log: {second.log}\n" in text
+    assert text.endswith("\x1b[1F\x1b[J1/2 runs done, 0 running, 1 failed; 0:00 elapsed, ETA 0:00\n")
+
+
+def test_jobs_default_to_the_cores_over_the_threads_per_run(monkeypatch):
+    monkeypatch.setattr(run, "usable_cores", lambda: 8)
+    assert run.Config().jobs == 8 and run.Config(threads_per_run=3).jobs == 2
+    assert run.Config(threads_per_run=16).jobs == 1 and run.Config(jobs=5).jobs == 5
+    with pytest.raises(ValueError, match="--jobs is for this machine"):
+        run.Config(jobs=2, ray="auto")

@@ -1,0 +1,39 @@
+"""bench.run --ray: the runs trained as Ray tasks, one iteration each, are those trained on one machine."""
+
+import os
+
+import pytest
+import torch
+
+from bench import cache, run
+
+os.environ.setdefault(run.LOCAL_ONLY, "0")  # before Ray is imported: the local instance listens on 127.0.0.1 only
+pytest.importorskip("ray", reason="ray is not installed (pip install -r requirements-ray.txt)")
+
+from test_bench_jobs import assert_same_runs, numbers, quick  # noqa: E402  (after the skip, like ray itself)
+
+pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
+
+
+def test_quick_benchmark_on_local_ray_gives_the_numbers_of_one_machine(tmp_path, capsys):
+    # A run that an interrupted call left after its first iteration is resumed on Ray from there.
+    cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path / "ray" / "work"))
+    started = run.plan(run.TASKS["path2d"], cfg).methods["bc"][1]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as every runner trains: the weights depend on it
+    try:
+        cache.train(run.TASKS["path2d"].task, started, stop_after=1)
+    finally:
+        torch.set_num_threads(threads)
+    capsys.readouterr()
+
+    on_ray, ray_work = quick(tmp_path, "ray", "--ray", "local")
+    printed = capsys.readouterr().out
+    assert "path2d bc seed 1: training constant1-blend-warm10-seed1-" in printed
+    assert ", resuming after iteration 1" in printed and "11/11 runs done, 0 running, 0 failed" in printed
+    log = (cache.folder(started) / cache.LOG_FILE).read_text()
+    assert "resuming after iteration 1 with 30 samples" in log and "done: 2 iterations" in log
+    one, one_work = quick(tmp_path, "jobs1", "--jobs", "1")
+    assert on_ray["config"]["ray"] == "local"
+    assert numbers(on_ray) == numbers(one)
+    assert_same_runs(one_work, ray_work)
