@@ -86,7 +86,7 @@ class DaggerConfig:
         "also log every iteration's metrics to TensorBoard in DIR, one sub-folder per run (metrics.jsonl stays)",
     )
     num_envs: int = arg(
-        1, "play the validation episodes in this many env processes (same results; about the number of free cores)"
+        1, "play the validation episodes in this many env processes (about the free cores; see common/env_pool.py)"
     )
     overwrite: bool = arg(False, "delete an existing run in models-dir and data-dir first")
     resume: bool = arg(False, "continue the run in models-dir and data-dir from its last complete iteration")

@@ -31,7 +31,7 @@ class EpisodesConfig:
     render: str = arg("none", "human: show a window (needs a display)", choices=("none", "human"))
     json: str = arg("", "write the results to this JSON file")
     num_envs: int = arg(
-        1, "play the episodes in this many env processes (same results; about the number of free cores)"
+        1, "play the episodes in this many env processes (about the free cores; see common/env_pool.py)"
     )
 
     def __post_init__(self) -> None:
