@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tiny_run import TINY_FLAGS
 
 from common.checkpoint import load_checkpoint, save_checkpoint
 from common.dataset import DatasetError, ShardIdentity, digest, load_shard, save_shard
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["--steps-per-iter", "40", "--train-steps", "5", "--batch-size", "16", "--val-episodes", "2"]
-TINY += ["--image-size", "32", "--no-progress", "--device", "cpu"]
+TINY = ["--train-steps", "5", *TINY_FLAGS]
 
 
 def _env(**extra):

@@ -3,6 +3,7 @@ import sys
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from tiny_run import TINY_FLAGS
 
 from common.checkpoint import load_checkpoint, load_policy
 from common.model import FieldPolicy
@@ -139,19 +140,9 @@ def test_short_dagger_run_saves_the_random_layout_in_its_checkpoints(tmp_path, m
             "random",
             "--iterations",
             "2",
-            "--steps-per-iter",
-            "40",
             "--train-steps",
             "5",
-            "--batch-size",
-            "16",
-            "--val-episodes",
-            "2",
-            "--image-size",
-            "32",
-            "--no-progress",
-            "--device",
-            "cpu",
+            *TINY_FLAGS,
             "--models-dir",
             str(models),
             "--data-dir",

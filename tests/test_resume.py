@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from tiny_run import TINY_FLAGS
 
 from common.checkpoint import load_checkpoint
 from common.dataset import load_shard
@@ -15,23 +16,7 @@ from common.dataset import load_shard
 pytestmark = pytest.mark.slow  # runs the entry points in subprocesses
 ROOT = Path(__file__).resolve().parents[1]
 ITERATIONS = 4
-FLAGS = [
-    "--iterations",
-    str(ITERATIONS),
-    "--steps-per-iter",
-    "40",
-    "--train-steps",
-    "30",
-    "--batch-size",
-    "16",
-    "--val-episodes",
-    "2",
-    "--image-size",
-    "32",
-    "--no-progress",
-    "--device",
-    "cpu",
-]
+FLAGS = ["--iterations", str(ITERATIONS), "--train-steps", "30", *TINY_FLAGS]
 
 
 def _command(run_dir, *extra):
