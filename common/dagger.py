@@ -264,6 +264,7 @@ def _iterate(
         generator = torch.Generator().manual_seed(iteration_seed(cfg.seed, i))
         beta = schedule(i)
         seconds = {}
+        cpu_start = time.process_time()
 
         with _phase(i, "collect", seconds):
             images, labels, share = collect(
@@ -311,6 +312,10 @@ def _iterate(
                 "collect_seconds": seconds["collect"],
                 "train_seconds": seconds["train"],
                 "eval_seconds": seconds["evaluate"],
+                # This process's threads only (not --num-envs' env processes). Unlike the wall
+                # times it leaves out the time other work held the core, though not the slowdown
+                # of sharing its caches or its hyperthread sibling.
+                "cpu_seconds": time.process_time() - cpu_start,
             }
         )
         log.debug("iteration %d: save", i)

@@ -48,8 +48,9 @@ MAX_EE_STEP = 0.05  # panda-gym's Panda: the arm target moves at most 0.05 m per
 # the square. "placed": the cube has been put down there and let go (see FrankaPickEnv._placed).
 SUCCESS_MODES = ("near", "placed")
 # Episode lengths by criterion. 50 is the report's. The FSM expert placed by the placed criterion
-# in 23 steps on average and 30 at most on seeds 0-199 (python -m bench.franka_place), so 80 gives a
-# student more than twice the expert's slowest episode, time to fetch a dropped cube again.
+# in 23 steps on average and 30 at most on seeds 0-199 (python -m bench.franka_outcomes --success
+# placed), so 80 gives a student more than twice the expert's slowest episode, time to fetch a
+# dropped cube again.
 MAX_STEPS = {"near": 50, "placed": 80}
 # The placed criterion, with numbers read off the expert's episodes (seeds 0-199):
 # - on the goal: the cube's centre within the success radius of the goal's, as for "near";

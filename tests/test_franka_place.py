@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.franka_place import LetGo, Watch, failure
+from bench.franka_outcomes import LetGo, Watch, failure, outcome
 from common.rollout import Episode, expert_actor, run_episode
 from franka_pick.env import MAX_EE_STEP, MAX_STEPS, OBJECT_SIZE, PLACED_MIN_FINGERS, PLACED_STEPS, FrankaPickEnv
 from franka_pick.expert import FSMExpert
@@ -132,9 +132,20 @@ def test_failures_are_sorted_by_kind(grasped, held, last, let_go, kind):
     assert failure(_episode(grasped, held), last, let_go, 0.05) == kind
 
 
+def test_sort_failures_at_the_other_shapes_goal_are_wrong_goals_held_or_not():
+    other = [np.array([0.05, 0.12, 0.02])]  # within 0.05 of AWAY's object
+    for held, let_go in ((True, None), (False, LetGo(True, False))):
+        assert failure(_episode(True, held), AWAY, let_go, 0.05, other) == "at the other goal"
+    assert (
+        failure(_episode(True, False), AWAY, LetGo(True, False), 0.05, [np.array([0.3, -0.1, 0.02])]) == "early release"
+    )
+    kinds = [None, "at the other goal", "early release", "cube off the table", "never grasped", "held at the end, away"]
+    assert [outcome(k) for k in kinds] == ["right goal", "wrong goal", "drop", "drop", "timeout", "timeout"]
+
+
 def test_bench_script_counts_the_experts_placements():
     out = subprocess.run(
-        [sys.executable, "-m", "bench.franka_place", "--episodes", "2", "--seed", "3"],
+        [sys.executable, "-m", "bench.franka_outcomes", "--success", "placed", "--episodes", "2", "--seed", "3"],
         cwd=ROOT,
         capture_output=True,
         text=True,

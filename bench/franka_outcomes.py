@@ -1,14 +1,17 @@
-"""Success of the FSM expert or a checkpoint on FrankaPick under the placed criterion, with its failures sorted by kind.
+"""How a FrankaPick driver's episodes end: successes, failures sorted by kind, and per shape on the sort task.
 
-    python -m bench.franka_place --episodes 200 --seed 0
-    python -m bench.franka_place --model models/franka_pick/pretrained_place.pth --episodes 200 --seed 0
-    python -m bench.franka_place --model models/franka_pick/pretrained.pth   # trained under near, judged by placing
+    python -m bench.franka_outcomes --success placed --episodes 200 --seed 0       # the FSM expert
+    python -m bench.franka_outcomes --model models/franka_pick/pretrained_place.pth --episodes 200 --seed 0
+    python -m bench.franka_outcomes --model models/franka_pick/pretrained.pth --success placed  # trained under near
+    python -m bench.franka_outcomes --model models/franka_pick/pretrained_sort.pth --episodes 200 --seed 0
 
-Episode k uses seed SEED + k, in the env the checkpoint stores (the default env for the expert)
-with success="placed": the cube must lie at rest on the goal square, let go, for a few steps
-(FrankaPickEnv._placed). A failed episode is put under the first kind that fits:
+Episode k uses seed SEED + k, in the env the checkpoint stores (the default env for the expert),
+judged by its success criterion or by --success's: "near" (the report's: the cube's centre within
+e of the goal's) or "placed" (the cube lying at rest on the goal square, let go, for a few steps;
+FrankaPickEnv._placed). A failed episode is put under the first kind that fits:
 
     cube off the table      it fell off the table;
+    at the other goal       sort only: it ended within e of the other shape's goal, held or not;
     never grasped           both fingers never touched the cube at once;
     held at the end         still in the fingers when time ran out: over the goal (carried
                             there and never let go, which the near criterion counts a success)
@@ -19,6 +22,11 @@ with success="placed": the cube must lie at rest on the goal square, let go, for
     let go over the goal    the cube left the fingers over the square, and then either ended
                             off it (bounced, slid, or was pushed) or lay on it without being
                             placed (touched by the fingers, or fingers closed) when time ran out.
+
+On the sort task each shape's episodes are also counted as the README's breakdown reads them:
+right goal (a success), wrong goal (at the other goal), drop (off the table, early release,
+dropped in transit) and timeout (every other failure: the object never grasped, still held, or
+let go over its goal but not placed).
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ if not __package__:  # run as a file: import the project from the repository roo
 
 import json
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
@@ -45,19 +54,26 @@ from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
 from common.fileio import atomic_write_bytes
 from common.rollout import Actor, Episode, expert_actor, policy_actor, run_episode
-from franka_pick.env import OBJECT_SIZE, PLACED_HEIGHT_TOLERANCE
+from franka_pick.env import OBJECT_SIZE, PLACED_HEIGHT_TOLERANCE, SUCCESS_MODES
 from franka_pick.task import TASK
 
-PROG = "python -m bench.franka_place"
+PROG = "python -m bench.franka_outcomes"
+DROPS = ("cube off the table", "early release", "dropped in transit")
+WRONG_GOAL = "at the other goal"
 
 
 @dataclass
 class Config:
-    """The placed criterion on seeded FrankaPick episodes."""
+    """How seeded FrankaPick episodes end."""
 
     episodes: int = arg(200, "number of episodes; episode k uses seed SEED + k")
     seed: int = arg(0, "seed of the first episode")
     model: str = arg("", "checkpoint to evaluate in its own env; empty: the FSM expert")
+    success: str = arg(
+        "",
+        "success criterion: near or placed; empty: the checkpoint's own (near for the expert)",
+        choices=("", *SUCCESS_MODES),
+    )
     json: str = arg("", "write the counts, failures by kind and their seeds to this JSON file")
 
     def __post_init__(self) -> None:
@@ -107,7 +123,13 @@ def over_goal(info: dict[str, Any], radius: float) -> bool:
     return bool(np.linalg.norm(np.asarray(info["object"])[:2] - np.asarray(info["goal"])[:2]) < radius)
 
 
-def failure(episode: Episode, last_info: dict[str, Any], let_go: LetGo | None, radius: float) -> str:
+def failure(
+    episode: Episode,
+    last_info: dict[str, Any],
+    let_go: LetGo | None,
+    radius: float,
+    other_goals: Sequence[np.ndarray] = (),
+) -> str:
     """What went wrong in a failed episode (the kinds of this module's docstring).
 
     Args:
@@ -115,9 +137,12 @@ def failure(episode: Episode, last_info: dict[str, Any], let_go: LetGo | None, r
         last_info: the info of its last step.
         let_go: the last time the cube left the fingers, if it did.
         radius: the env's success radius.
+        other_goals: the goals of the sort task's other shapes.
     """
     if last_info["object"][2] < 0:
         return "cube off the table"
+    if any(over_goal({**last_info, "goal": goal}, radius) for goal in other_goals):
+        return WRONG_GOAL
     if not episode.ever["grasp"]:
         return "never grasped"
     if episode.at_end["grasp"] or let_go is None:
@@ -128,31 +153,46 @@ def failure(episode: Episode, last_info: dict[str, Any], let_go: LetGo | None, r
     return f"let go over the goal, {'on it but not placed at the end' if on_goal else 'ended off it'}"
 
 
+def outcome(kind: str | None) -> str:
+    """The sort breakdown's column of an episode that failed with `kind` (None: it succeeded)."""
+    if kind is None:
+        return "right goal"
+    if kind == WRONG_GOAL:
+        return "wrong goal"
+    return "drop" if kind in DROPS else "timeout"
+
+
 def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
     if cfg.model:
         policy, ckpt = load_policy(cfg.model, TASK)
-        env = TASK.make_env(**{**ckpt["env"], "success": "placed"})
+        env = TASK.make_env(**{**ckpt["env"], **({"success": cfg.success} if cfg.success else {})})
         act: Actor = policy_actor(policy, torch.device("cpu"))
         label = cfg.model
     else:
-        env = TASK.make_env(success="placed")
+        env = TASK.make_env(**({"success": cfg.success} if cfg.success else {}))
         act, label = expert_actor(TASK.make_expert(env)), "FSM expert"
+    goals = {shape: np.asarray(goal) for shape, goal in env.scene.goals.items()}
     watched = Watch(env)
     episodes: list[Episode] = []
     failed: dict[str, list[int]] = {}
+    by_shape: dict[str, Counter[str]] = {shape: Counter() for shape in goals}
     for seed in range(cfg.seed, cfg.seed + cfg.episodes):
         episode = run_episode(watched, TASK, act, seed, flags=("grasp",))
         episodes.append(episode)
+        kind = None
         if not episode.success:
-            kind = failure(episode, watched.info, watched.let_go, env.distance_threshold)
+            shape = watched.info["shape"]
+            others = [goal for other, goal in goals.items() if other != shape]
+            kind = failure(episode, watched.info, watched.let_go, env.distance_threshold, others)
             failed.setdefault(kind, []).append(seed)
+        by_shape[watched.info["shape"]][outcome(kind)] += 1
     env.close()
     stats = describe(episodes)
     low, high = stats["wilson95"]
     lengths = [e.length for e in episodes if e.success]
     print(
-        f"{label}, placed criterion, seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}: "
+        f"{label}, {env.success} criterion, seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}: "
         f"{stats['successes']}/{cfg.episodes} successes ({stats['success_rate']:.1%}, Wilson 95% {low:.1%}-{high:.1%})"
     )
     if lengths:
@@ -166,13 +206,24 @@ def main() -> None:
     for kind, count in counts.most_common():
         shown = ", ".join(map(str, failed[kind][:10])) + (", ..." if count > 10 else "")
         print(f"  failed, {kind}: {count} (seeds {shown})")
+    columns = ("right goal", "wrong goal", "drop", "timeout")
+    if len(goals) > 1:
+        print(f"  {'shape':<8}" + "".join(f"{c:>12}" for c in columns) + f"{'episodes':>10}")
+        for shape, tally in by_shape.items():
+            print(f"  {shape:<8}" + "".join(f"{tally[c]:>12}" for c in columns) + f"{sum(tally.values()):>10}")
     if cfg.json:
         result = {
             **stats,
             "model": label,
+            "success_criterion": env.success,
             "seed": cfg.seed,
             "episode_lengths": [e.length for e in episodes],
             "failures": {kind: failed[kind] for kind, _ in counts.most_common()},
+            **(
+                {"by_shape": {shape: {c: t[c] for c in columns} for shape, t in by_shape.items()}}
+                if len(goals) > 1
+                else {}
+            ),
         }
         atomic_write_bytes(cfg.json, (json.dumps(result, indent=2) + "\n").encode())
 

@@ -1,0 +1,111 @@
+"""What path2d's default run costs, against a cheaper one: CPU seconds and held-out success, seed by seed.
+
+    python -m bench.path2d_train_cost                                   # the default against --train-steps 300
+    python -m bench.path2d_train_cost --cheaper "--train-steps 200 --lr 3e-4" --seeds 5
+
+Both are path2d.dagger_path2d's default command, the second with --cheaper's flags on top. Each
+training seed of each is a run in the benchmark's cache (bench/cache.py), trained the way
+bench.run trains: --jobs processes of one torch thread each, a rerun reusing what is complete.
+Then each run's best.pth plays the held-out test episodes, seeds 0..N-1.
+
+A run's CPU seconds are those its training process spent, summed over its iterations (the
+cpu_seconds of each metrics row: collection, training and validation). They leave out the time
+other work held the core, but not the slowdown of sharing the core's caches or its hyperthread
+sibling, so compare runs trained side by side in the same call, as this script does when the
+cache holds neither.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+
+signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load ends quietly; main() takes over
+if not __package__:  # run as a file: import the project from the repository root, not this folder
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+import functools
+import shlex
+import statistics
+from dataclasses import asdict, dataclass, replace
+
+import torch
+
+from bench.cache import load, place
+from bench.jobs import Job, TrainingError, run_local, train_all, usable_cores
+from bench.stats import wilson_interval
+from common.checkpoint import CheckpointError, load_policy
+from common.cli import arg, check_minimum, guarded, parse_config
+from common.dagger import VALIDATION_SEED
+from common.dataset import DatasetError
+from common.rollout import evaluate, policy_actor
+from path2d.dagger_path2d import Config as Path2DConfig
+from path2d.task import TASK
+
+PROG = "python -m bench.path2d_train_cost"
+
+
+@dataclass
+class Config:
+    """CPU cost and held-out success of path2d's default training run and of a cheaper one."""
+
+    cheaper: str = arg("--train-steps 300", "training flags of the cheaper run, on top of the default command")
+    seeds: int = arg(3, "training seeds 0..S-1 of each")
+    test_episodes: int = arg(200, "held-out test episodes per policy, seeds 0..N-1")
+    work_dir: str = arg("data/bench", "cache of training runs, one folder per run (shared with bench.run)")
+    jobs: int = arg(0, f"training runs at once, one thread each (0: the usable cores, here {usable_cores()})")
+
+    def __post_init__(self) -> None:
+        check_minimum(self, 1, "seeds", "test_episodes")
+        check_minimum(self, 0, "jobs")
+        if self.test_episodes > VALIDATION_SEED:
+            raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
+        self.jobs = self.jobs or usable_cores()
+
+    def training(self) -> dict[str, Path2DConfig]:
+        """The two training configs, by name: the default, and the default with --cheaper's flags."""
+        default = replace(Path2DConfig(), progress=False)
+        changed = parse_config(Path2DConfig, "--cheaper", shlex.split(self.cheaper), prog=f"{PROG} --cheaper")
+        changes = {k: v for k, v in asdict(changed).items() if v != getattr(Path2DConfig(), k)}
+        if not changes:
+            raise ValueError("--cheaper changes nothing of the default command")
+        if {"models_dir", "data_dir", "resume", "overwrite", "seed"} & set(changes):
+            raise ValueError("--cheaper is for training settings; --seeds sets the seeds and the cache the folders")
+        return {"default": default, self.cheaper: replace(default, **changes)}
+
+
+def main() -> None:
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
+    runs = {
+        name: [place(TASK.name, replace(base, seed=s), Path(cfg.work_dir)) for s in range(cfg.seeds)]
+        for name, base in cfg.training().items()
+    }
+    # Seed by seed, so that both settings of a seed train side by side under the same load.
+    jobs = [Job(TASK.name, name, runs[name][s]) for s in range(cfg.seeds) for name in runs]
+    train_all(jobs, functools.partial(run_local, parallel=cfg.jobs, threads=1))
+
+    torch.set_num_threads(1)
+    env = TASK.make_env(**Path2DConfig().task_kwargs().env)
+    device = torch.device("cpu")
+    print(f"\n{cfg.test_episodes} test episodes per run (seeds 0-{cfg.test_episodes - 1}); one torch thread per run")
+    print(f"{'training':<34} {'CPU s per seed':<24} {'mean':>6} {'successes per seed':<22} {'pooled':>8}  Wilson 95%")
+    for name, configs in runs.items():
+        cpu, wins = [], []
+        for run_cfg in configs:
+            run = load(run_cfg)
+            cpu.append(sum(row["cpu_seconds"] for row in run.rows))
+            policy = load_policy(run.models_dir / "best.pth", TASK)[0].to(device)
+            episodes = evaluate(env, TASK, policy_actor(policy, device), range(cfg.test_episodes))
+            wins.append(sum(e.success for e in episodes))
+        total, n = sum(wins), cfg.test_episodes * len(wins)
+        low, high = wilson_interval(total, n)
+        print(
+            f"{name:<34} {' '.join(f'{c:.0f}' for c in cpu):<24} {statistics.mean(cpu):>6.0f} "
+            f"{' '.join(f'{w}/{cfg.test_episodes}' for w in wins):<22} {total / n:>8.3f}  [{low:.3f}, {high:.3f}]"
+        )
+    env.close()
+
+
+if __name__ == "__main__":
+    guarded(main, (ValueError, KeyError, OSError, CheckpointError, DatasetError, TrainingError), PROG)
