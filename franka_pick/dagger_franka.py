@@ -1,8 +1,8 @@
 """Train a CNN to pick and place with the Franka from pixels with DAgger, taught by the FSM expert.
 
-python -m franka_pick.dagger_franka                   # b = 0.9, T = 200, lr = 1e-4, e = 0.05
+python -m franka_pick.dagger_franka                   # the report's b = 0.3, lr = 1e-4, e = 0.05; T = 600
 python franka_pick/dagger_franka.py                   # the same, run as a file
-python -m franka_pick.dagger_franka --beta-base 0.3   # the report's b, which learns far less here
+python -m franka_pick.dagger_franka --steps-per-iter 200   # the report's T, with which b = 0.3 learns far less
 python -m franka_pick.dagger_franka --variant sort --models-dir models/franka_sort --data-dir data/franka_sort
 python -m franka_pick.dagger_franka --success placed --models-dir models/franka_place --data-dir data/franka_place
 python -m franka_pick.dagger_franka --help            # every flag and its default
@@ -32,7 +32,12 @@ class Config(DaggerConfig):
     """DAgger on franka_pick."""
 
     iterations: int = new_default(DaggerConfig, "iterations", 20)
-    steps_per_iter: int = new_default(DaggerConfig, "steps_per_iter", 200)
+    # The report's T is 200. At b = 0.3 the expert's weight is 0.09 from the third iteration on, and
+    # the early students' episodes run to the time limit without a grasp, so 200 steps hold about
+    # four starts: 154/200 held-out successes, against 190/200 with T = 600 (docs/RESULTS.md, "The
+    # report's b = 0.3 learns with more steps per iteration").
+    steps_per_iter: int = new_default(DaggerConfig, "steps_per_iter", 600)
+    beta_base: float = new_default(DaggerConfig, "beta_base", 0.3)
     train_steps: int = new_default(DaggerConfig, "train_steps", 600)
     augment_shift: int = new_default(DaggerConfig, "augment_shift", 2)
     val_episodes: int = new_default(DaggerConfig, "val_episodes", 100)
