@@ -22,6 +22,7 @@ from typing import Any
 from common.cli import new_default
 from common.replay import DemoConfig, demo_main
 from franka_pick.dagger_franka import Config as TrainConfig
+from franka_pick.replay import Config as ReplayConfig
 from franka_pick.task import TASK
 
 
@@ -33,6 +34,7 @@ class Config(DemoConfig):
     variant: str = new_default(TrainConfig, "variant", "pick")
     goal_mode: str = new_default(TrainConfig, "goal_mode", "fixed")
     success: str = new_default(TrainConfig, "success", "near")
+    push: float = new_default(ReplayConfig, "push", 0.0)
 
     def label(self) -> str:
         return "FSM expert"
@@ -43,6 +45,7 @@ class Config(DemoConfig):
             "variant": self.variant,
             "goal_mode": self.goal_mode,
             "success": self.success,
+            "push": self.push,
         }
 
 

@@ -71,6 +71,12 @@ PLACED_STEPS = 5
 # steers away cannot take the fingers out of the image, from where it could not find its way back.
 WORKSPACE_LOW = (-0.05, -0.22, 0.0)
 WORKSPACE_HIGH = (0.3, 0.22, 0.2)
+# A test-time push (`push` > 0): for PUSH_STEPS steps from a step drawn in PUSH_START, the arm's aim
+# moves `push` metres in all along a horizontal direction drawn per episode, whatever the driver
+# commands (it still opens or closes the fingers). The expert's episodes take 10-20 steps under the
+# near criterion, so the push lands while reaching, grasping or carrying.
+PUSH_START = (3, 12)
+PUSH_STEPS = 2
 # Colours whose grays (common.image.to_grayscale, lit from the camera) keep the parts apart in the
 # observation: near-black fingers (about 33), the red goal (75), the green cube (110-125), the
 # arm, the white table (210); values read off rendered 64 x 64 observations.
@@ -336,6 +342,9 @@ class FrankaPickEnv(gym.Env):
         goal_mode: "fixed" (DEFAULT_GOAL), or "random": the pick variant's goal square is drawn anew each episode.
         success: "near" (the cube's centre within `distance_threshold` of the goal, even in the
             fingers: the report's criterion) or "placed" (put down there and let go, see `_placed`).
+        push: if > 0, every episode's end effector is pushed this far (metres) at a seeded step
+            in a seeded direction (PUSH_START, PUSH_STEPS): a perturbation that every driver of an
+            episode seed meets alike, for testing recovery. Training leaves it at 0.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
@@ -353,6 +362,7 @@ class FrankaPickEnv(gym.Env):
         variant: str = "pick",
         goal_mode: str = "fixed",
         success: str = "near",
+        push: float = 0.0,
     ) -> None:
         # PyBullet's GUI needs an X server; without one it does not fail but ends the whole process.
         check_env_args(self.metadata["render_modes"], render_mode, image_size, ("DISPLAY",))
@@ -360,7 +370,11 @@ class FrankaPickEnv(gym.Env):
             raise ValueError(f"render_view must be one of {', '.join(RENDER_VIEWS)}, got {render_view!r}")
         if success not in SUCCESS_MODES:
             raise ValueError(f"success must be one of {', '.join(SUCCESS_MODES)}, got {success!r}")
+        if not 0 <= push <= 0.2:
+            raise ValueError(f"push must be in [0, 0.2] metres, got {push}")
         self.success = success
+        self.push = float(push)
+        self._push_at, self._push_step = -1, np.zeros(3)  # when, and the aim's move per step
         self.image_size = int(image_size)
         self.max_steps = MAX_STEPS[success] if max_steps is None else int(max_steps)
         self.render_size = int(render_size)
@@ -413,6 +427,10 @@ class FrankaPickEnv(gym.Env):
         with self.sim.no_rendering():
             self.robot.reset()
             self.scene.reset((options or {}).get("object_xy"), (options or {}).get("shape"))
+        if self.push > 0:  # drawn after the scene, so that the episode's start is the unpushed one's
+            self._push_at = int(self.np_random.integers(PUSH_START[0], PUSH_START[1] + 1))
+            angle = self.np_random.uniform(0.0, 2.0 * np.pi)
+            self._push_step = self.push / PUSH_STEPS * np.array([np.cos(angle), np.sin(angle), 0.0])
         self._steps = 0
         self._placed_steps = 0
         return self._get_obs(), self._info(self._placed())
@@ -429,7 +447,8 @@ class FrankaPickEnv(gym.Env):
             raise ValueError(f"action must be finite, got {action!r}")
         a = np.clip(a, self.action_space.low, self.action_space.high)
         ee = self.robot.get_ee_position()
-        aim = np.clip(ee + MAX_EE_STEP * a[:3], WORKSPACE_LOW, WORKSPACE_HIGH)
+        pushed = self.push > 0 and self._push_at <= self._steps < self._push_at + PUSH_STEPS
+        aim = np.clip(ee + (self._push_step if pushed else MAX_EE_STEP * a[:3]), WORKSPACE_LOW, WORKSPACE_HIGH)
         a[:3] = (aim - ee) / MAX_EE_STEP
         self.robot.set_action(a)
         self.sim.step()

@@ -6,6 +6,7 @@ python -m franka_pick.replay models/franka_pick/pretrained.pth --video run.gif -
 python -m franka_pick.replay models/franka_pick/pretrained.pth --goal-mode random --episodes 200   # new goals
 python -m franka_pick.replay models/franka_pick/pretrained_place.pth --episodes 200 --seed 0   # placed, as trained
 python -m franka_pick.replay models/franka_pick/pretrained.pth --success placed --episodes 200   # must let go too
+python -m franka_pick.replay models/franka_pick/pretrained.pth --push 0.1 --episodes 200   # pushed once, 10 cm
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ class Config(ReplayConfig):
     success: str = arg(
         "", "success criterion to replay with instead of the checkpoint's: near or placed", choices=("", *SUCCESS_MODES)
     )
+    push: float = arg(0.0, "push the end effector this far (metres) once per episode, at a seeded step and direction")
     video_camera: str = arg(
         "policy",
         "what --video records: the policy's own camera, an overview of the arm, object and goal, or both side by side",
@@ -45,7 +47,7 @@ class Config(ReplayConfig):
 
     def env_overrides(self) -> dict[str, Any]:
         overrides = {"goal_mode": self.goal_mode, "success": self.success}
-        return {"render_view": self.video_camera, **{k: v for k, v in overrides.items() if v}}
+        return {"render_view": self.video_camera, "push": self.push, **{k: v for k, v in overrides.items() if v}}
 
 
 def main() -> None:

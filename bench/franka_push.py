@@ -1,0 +1,156 @@
+"""Does DAgger beat behaviour cloning on the Franka when the arm is pushed? Success and drift, pushed and not.
+
+    python -m bench.franka_push                        # BC and DAgger, 3 training seeds each, a 10 cm push
+    python -m bench.franka_push --push 0.05 --seeds 1 --test-episodes 50
+
+Both methods are franka_pick.dagger_franka's default command; behaviour cloning (BC) has beta = 1
+in every iteration, so the expert drives all the collection, with the same iterations, steps and
+expert labels, as bench.run trains it. Each training seed of each is a run in the benchmark's
+cache (bench/cache.py, shared with bench.run), trained by --jobs processes of one torch thread.
+Training is never pushed.
+
+Each run's best.pth then plays the test episodes (seeds 0..N-1) twice: unpushed, and pushed
+(FrankaPickEnv(push=P): the end effector moves P metres at a step and in a horizontal direction
+drawn from the episode's seed, whatever the policy commands), so every policy meets the same
+pushes. The expert plays them too.
+
+Drift: the mean squared error of the policy's actions against the expert's labels, on the states
+the policy visits itself ("own") and on those the expert visits in the same episodes ("expert's").
+A policy whose own states are where it errs more than on the expert's has drifted off the
+expert's state distribution: covariate shift, which DAgger's data is meant to cover.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+
+signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load ends quietly; main() takes over
+if not __package__:  # run as a file: import the project from the repository root, not this folder
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+import functools
+import json
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import torch
+
+from bench.cache import load, place
+from bench.jobs import Job, TrainingError, run_local, train_all, usable_cores
+from bench.probes import Probe
+from bench.stats import wilson_interval
+from common.checkpoint import CheckpointError, load_policy
+from common.cli import arg, check_minimum, guarded, parse_config
+from common.dagger import VALIDATION_SEED
+from common.dataset import DatasetError
+from common.fileio import atomic_write_bytes
+from common.rollout import evaluate, expert_actor, policy_actor
+from franka_pick.dagger_franka import Config as FrankaConfig
+from franka_pick.task import TASK
+
+PROG = "python -m bench.franka_push"
+METHODS = {"bc": {"beta_schedule": "constant", "beta_base": 1.0}, "dagger": {}}  # as bench.run's bc, dagger_blend
+
+
+@dataclass
+class Config:
+    """BC against DAgger on the Franka, with and without a push at test time."""
+
+    push: float = arg(0.1, "how far the end effector is pushed once per test episode, metres")
+    seeds: int = arg(3, "training seeds 0..S-1 per method")
+    test_episodes: int = arg(200, "test episodes per policy and push, seeds 0..N-1")
+    work_dir: str = arg("data/bench", "cache of training runs, one folder per run (shared with bench.run)")
+    jobs: int = arg(0, f"training runs at once, one thread each (0: the usable cores, here {usable_cores()})")
+    json: str = arg("", "also write every number to this JSON file")
+
+    def __post_init__(self) -> None:
+        check_minimum(self, 1, "seeds", "test_episodes")
+        check_minimum(self, 0, "jobs")
+        if not 0 < self.push <= 0.2:
+            raise ValueError(f"--push must be in (0, 0.2] metres, got {self.push}")
+        if self.test_episodes > VALIDATION_SEED:
+            raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
+        self.jobs = self.jobs or usable_cores()
+
+
+class Episodes:
+    """The test episodes at one push: each policy's, and the expert's states to score it on."""
+
+    def __init__(self, push: float, seeds: range) -> None:
+        self.env = TASK.make_env(**{**FrankaConfig().task_kwargs().env, "push": push})
+        self.seeds = seeds
+        probe = Probe(expert_actor(TASK.make_expert(self.env)), TASK.make_expert(self.env), keep_states=True)
+        self.expert = evaluate(self.env, TASK, probe, seeds)
+        self.expert_images, self.expert_labels = np.stack(probe.images), np.stack(probe.labels)
+
+    def score(self, policy: torch.nn.Module) -> dict[str, Any]:
+        """Successes of `policy`, and its MSE to the expert on its own states and on the expert's."""
+        device = torch.device("cpu")
+        probe = Probe(policy_actor(policy, device), TASK.make_expert(self.env))
+        successes = sum(e.success for e in evaluate(self.env, TASK, probe, self.seeds))
+        with torch.no_grad():
+            policy.eval()
+            images = self.expert_images
+            predicted = torch.cat([policy(torch.from_numpy(images[i : i + 256])) for i in range(0, len(images), 256)])
+        return {
+            "successes": successes,
+            "mse_own_states": probe.mse,
+            "mse_expert_states": float(((predicted.numpy() - self.expert_labels) ** 2).mean()),
+        }
+
+
+def pooled(successes: list[int], episodes: int) -> str:
+    """`k/n (rate, Wilson 95% low-high)` of the seeds together."""
+    k, n = sum(successes), episodes * len(successes)
+    low, high = wilson_interval(k, n)
+    return f"{k}/{n} ({k / n:.1%}, {low:.1%}-{high:.1%})"
+
+
+def main() -> None:
+    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
+    base = replace(FrankaConfig(), progress=False)
+    runs = {
+        method: [place(TASK.name, replace(base, seed=s, **changes), Path(cfg.work_dir)) for s in range(cfg.seeds)]
+        for method, changes in METHODS.items()
+    }
+    train_all(
+        [Job(TASK.name, method, c) for method, configs in runs.items() for c in configs],
+        functools.partial(run_local, parallel=cfg.jobs, threads=1),
+    )
+
+    torch.set_num_threads(1)
+    seeds = range(cfg.test_episodes)
+    pushes = {"unpushed": Episodes(0.0, seeds), f"pushed {cfg.push:g} m": Episodes(cfg.push, seeds)}
+    result: dict[str, Any] = {"push": cfg.push, "test_episodes": cfg.test_episodes, "expert": {}, "methods": {}}
+    print(f"\n{cfg.test_episodes} test episodes per policy (seeds 0-{cfg.test_episodes - 1}), one torch thread")
+    for name, episodes in pushes.items():
+        result["expert"][name] = sum(e.success for e in episodes.expert)
+        print(f"FSM expert, {name}: {result['expert'][name]}/{cfg.test_episodes}")
+    header = f"{'method':<8} {'test':<16} {'successes per seed':<24} {'pooled (Wilson 95%)':<28} MSE own / expert's"
+    print(header)
+    for method, configs in runs.items():
+        scores = {name: [] for name in pushes}
+        for run_cfg in configs:
+            policy = load_policy(load(run_cfg).models_dir / "best.pth", TASK)[0]
+            for name, episodes in pushes.items():
+                scores[name].append(episodes.score(policy))
+        result["methods"][method] = scores
+        for name, per_seed in scores.items():
+            wins = [s["successes"] for s in per_seed]
+            own = np.mean([s["mse_own_states"] for s in per_seed])
+            theirs = np.mean([s["mse_expert_states"] for s in per_seed])
+            print(
+                f"{method:<8} {name:<16} {' '.join(f'{w}/{cfg.test_episodes}' for w in wins):<24} "
+                f"{pooled(wins, cfg.test_episodes):<28} {own:.4f} / {theirs:.4f}"
+            )
+    for episodes in pushes.values():
+        episodes.env.close()
+    if cfg.json:
+        atomic_write_bytes(cfg.json, (json.dumps(result, indent=2) + "\n").encode())
+
+
+if __name__ == "__main__":
+    guarded(main, (ValueError, OSError, CheckpointError, DatasetError, TrainingError), PROG)
