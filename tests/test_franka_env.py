@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import franka_pick  # noqa: F401  (registers FrankaPick-v0)
-from franka_pick.env import OBJECT_SIZE, SORT_GOALS, FrankaPickEnv
+from franka_pick.env import OBJECT_SIZE, PUSH_START, PUSH_STEPS, SORT_GOALS, FrankaPickEnv
 from franka_pick.expert import FSMExpert
 
 CORNERS = ((0.0, -0.15), (0.0, 0.15), (0.15, -0.15), (0.15, 0.15))
@@ -237,3 +237,28 @@ def test_random_goal_moves_the_marker_keeps_starts_away_and_is_reproducible():
     env.close()
     with pytest.raises(ValueError, match="pick"):
         FrankaPickEnv(variant="sort", goal_mode="random")
+
+
+def test_a_push_moves_the_arm_once_at_a_seeded_step_whatever_the_driver_commands():
+    pushed, plain = FrankaPickEnv(push=0.1), FrankaPickEnv()
+    still = np.zeros(4, dtype=np.float32)  # a driver that holds the arm where it is
+    tracks = {}
+    for name, e in (("pushed", pushed), ("plain", plain), ("again", pushed)):
+        _, info = e.reset(seed=3)
+        start = info["object"]
+        ee = [info["ee"]]
+        for _ in range(PUSH_START[1] + PUSH_STEPS + 3):
+            ee.append(e.step(still)[4]["ee"])
+        tracks[name] = (start, np.array(ee))
+    np.testing.assert_array_equal(tracks["pushed"][0], tracks["plain"][0])  # the same start
+    np.testing.assert_array_equal(tracks["pushed"][1], tracks["again"][1])  # the same push for the same seed
+    plain_moves = np.linalg.norm(np.diff(tracks["plain"][1][:, :2], axis=0), axis=1)
+    moves = np.linalg.norm(np.diff(tracks["pushed"][1][:, :2], axis=0), axis=1)
+    assert plain_moves.max() < 0.005, "holding still does not move the arm"
+    # The hand lags its aim: it follows 55-80% of the push in the push's two steps.
+    assert 0.05 < np.linalg.norm(tracks["pushed"][1][-1, :2] - tracks["pushed"][1][0, :2]) < 0.11
+    assert (moves > 0.01).sum() >= 1 and np.flatnonzero(moves > 0.01)[0] >= PUSH_START[0]
+    pushed.close()
+    plain.close()
+    with pytest.raises(ValueError, match="push"):
+        FrankaPickEnv(push=-0.1)
