@@ -74,8 +74,9 @@ WORKSPACE_HIGH = (0.3, 0.22, 0.2)
 # A test-time push (`push` > 0): for PUSH_STEPS steps from a step drawn in PUSH_START, the arm's aim
 # moves `push` metres in all along a horizontal direction drawn per episode, whatever the driver
 # commands (it still opens or closes the fingers); the hand, lagging its aim, moves 55-80% of that
-# (a held arm pushed 0.1 m on seeds 0-29). The expert's episodes take 10-20 steps under the near criterion, so the push lands while
-# reaching, grasping or carrying.
+# (a held arm pushed 0.1 m, seeds 0-29). The expert succeeds under the near criterion in 13 steps
+# on average and 17 at most (python -m bench.franka_outcomes, seeds 0-199), so the push lands
+# while reaching, grasping or carrying.
 PUSH_START = (3, 12)
 PUSH_STEPS = 2
 # Colours whose grays (common.image.to_grayscale, lit from the camera) keep the parts apart in the
