@@ -10,7 +10,7 @@ judged by its success criterion or by --success's: "near" (the report's: the cub
 e of the goal's) or "placed" (the cube lying at rest on the goal square, let go, for a few steps;
 FrankaPickEnv._placed). A failed episode is put under the first kind that fits:
 
-    cube off the table      it fell off the table;
+    object off the table    it fell off the table;
     at the other goal       sort only: it ended within e of the other shape's goal, held or not;
     never grasped           both fingers never touched the cube at once;
     held at the end         still in the fingers when time ran out: over the goal (carried
@@ -58,7 +58,7 @@ from franka_pick.env import OBJECT_SIZE, PLACED_HEIGHT_TOLERANCE, SUCCESS_MODES
 from franka_pick.task import TASK
 
 PROG = "python -m bench.franka_outcomes"
-DROPS = ("cube off the table", "early release", "dropped in transit")
+DROPS = ("object off the table", "early release", "dropped in transit")
 WRONG_GOAL = "at the other goal"
 
 
@@ -140,7 +140,7 @@ def failure(
         other_goals: the goals of the sort task's other shapes.
     """
     if last_info["object"][2] < 0:
-        return "cube off the table"
+        return "object off the table"
     if any(over_goal({**last_info, "goal": goal}, radius) for goal in other_goals):
         return WRONG_GOAL
     if not episode.ever["grasp"]:

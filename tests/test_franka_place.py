@@ -125,7 +125,7 @@ AWAY = {"object": np.array([0.05, 0.1, 0.02]), "goal": np.array([0.2, 0.0, 0.02]
         (True, False, AWAY, LetGo(False, False), "dropped in transit"),
         (True, False, AWAY, LetGo(True, True), "let go over the goal, ended off it"),
         (True, False, ON_GOAL, LetGo(True, True), "let go over the goal, on it but not placed at the end"),
-        (True, False, {**AWAY, "object": np.array([0.4, 0.0, -0.3])}, LetGo(True, False), "cube off the table"),
+        (True, False, {**AWAY, "object": np.array([0.4, 0.0, -0.3])}, LetGo(True, False), "object off the table"),
     ],
 )
 def test_failures_are_sorted_by_kind(grasped, held, last, let_go, kind):
@@ -139,7 +139,14 @@ def test_sort_failures_at_the_other_shapes_goal_are_wrong_goals_held_or_not():
     assert (
         failure(_episode(True, False), AWAY, LetGo(True, False), 0.05, [np.array([0.3, -0.1, 0.02])]) == "early release"
     )
-    kinds = [None, "at the other goal", "early release", "cube off the table", "never grasped", "held at the end, away"]
+    kinds = [
+        None,
+        "at the other goal",
+        "early release",
+        "object off the table",
+        "never grasped",
+        "held at the end, away",
+    ]
     assert [outcome(k) for k in kinds] == ["right goal", "wrong goal", "drop", "drop", "timeout", "timeout"]
 
 
