@@ -16,7 +16,7 @@ from typing import Any
 
 from common.dagger import DaggerConfig, run_dagger
 from common.fileio import atomic_write_bytes
-from common.run_files import MANIFEST_FILE, METRICS_FILE, RESUME_MAY_CHANGE
+from common.run_files import MANIFEST_FILE, METRICS_FILE, RESUME_MAY_CHANGE, identifying_settings
 from common.task import Task
 
 # Config fields that neither the data nor the weights depend on; the cache key leaves them out.
@@ -31,7 +31,7 @@ def settings_key(config: dict[str, Any]) -> str:
     Args:
         config: a training config as a dict (dataclasses.asdict, or a manifest's "config").
     """
-    kept = {k: v for k, v in config.items() if k not in NOT_SETTINGS}
+    kept = identifying_settings(config, NOT_SETTINGS)
     return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()[:12]
 
 

@@ -73,6 +73,9 @@ class DaggerConfig:
     train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
     retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
     explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")
+    collect_horizon: int = arg(
+        0, "collection restarts an episode after this many steps (0: only when it ends), so T steps hold more starts"
+    )
     batch_size: int = arg(64, "minibatch size")
     augment_shift: int = arg(0, "translate each training image by up to this many pixels (0: off)")
     val_episodes: int = arg(50, "validation episodes scored after every iteration")
@@ -102,6 +105,7 @@ class DaggerConfig:
         check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
         check_range(self, 0, 8, "augment_shift")
         check_range(self, 0, 1, "explore_noise")
+        check_range(self, 0, 100_000, "collect_horizon")
         check_range(self, MIN_IMAGE_SIZE, MAX_IMAGE_SIZE, "image_size")
         check_range(self, 0, SEED_LIMIT - 1, "seed")
         if self.retrain_epochs == 0 and self.train_steps == 0:
@@ -157,6 +161,7 @@ def collect(
     steps: int,
     rng: np.random.Generator,
     noise: float = 0.0,
+    horizon: int = 0,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Sample `steps` steps with pi_i = beta pi* + (1 - beta) pi_hat, restarting episodes as they end.
 
@@ -173,6 +178,9 @@ def collect(
         noise: if > 0, the executed action (never the label) is perturbed by Gaussian noise of
             this standard deviation relative to the action bound, so that D also holds the states
             off the expert's path from which it recovers (as in DART, Laskey et al. 2017).
+        horizon: if > 0, an episode is restarted after this many steps even if it has not ended,
+            so that the steps hold more starts and the first steps of an episode, where a
+            student meets the states nearest its start, more of the data.
 
     Returns:
         (images, expert actions, expert share): the share is the fraction of steps the expert
@@ -180,6 +188,7 @@ def collect(
     """
     images, labels, share = [], [], 0.0
     obs, info = env.reset(seed=int(rng.integers(COLLECTION_SEED, 2**31 - 1)))
+    episode_steps = 0
     for _ in range(steps):
         a_star = expert(info)
         images.append(obs)
@@ -195,8 +204,10 @@ def collect(
         if noise > 0:
             action = action + rng.normal(0.0, noise, size=action.shape) * env.action_space.high
         obs, _, terminated, truncated, info = env.step(action)
-        if terminated or truncated:
+        episode_steps += 1
+        if terminated or truncated or episode_steps == horizon:
             obs, info = env.reset(seed=int(rng.integers(COLLECTION_SEED, 2**31 - 1)))
+            episode_steps = 0
     return np.stack(images), np.stack(labels).astype(np.float32), share / steps
 
 
@@ -276,6 +287,7 @@ def _iterate(
                 steps=cfg.steps_per_iter,
                 rng=rng,
                 noise=cfg.explore_noise,
+                horizon=cfg.collect_horizon,
             )
             shard_digest = dataset.aggregate(i, images, labels)
         with _phase(i, "train", seconds):

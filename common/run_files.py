@@ -20,6 +20,7 @@ import hashlib
 import json
 import math
 import os
+from collections.abc import Iterable
 from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,10 @@ MANIFEST_FORMAT = "dagger-run/2"
 RESUME_MAY_CHANGE = ("iterations", "resume", "overwrite", "progress", "device", "verbose", "num_envs", "tensorboard")
 # Where the run is, not what it is: a run moved as a whole is the same run.
 PATH_SETTINGS = ("models_dir", "data_dir")
+# Settings added after runs had been saved, each with the value that behaves as the code did
+# before it. At that value a setting is left out of a run's identity, so that the runs saved
+# before it keep theirs (and the benchmark's cache its keys).
+ADDED_SETTINGS = {"collect_horizon": 0}
 
 
 class ResumeError(ValueError):
@@ -59,9 +64,17 @@ def validation_score(row: dict[str, Any]) -> tuple[float, float]:
     return row["val_success_rate"], -row["val_mean_final_error"]
 
 
+def identifying_settings(config: dict[str, Any], ignored: Iterable[str]) -> dict[str, Any]:
+    """The settings of `config` that tell runs apart: all but `ignored`, and an added one at its old behaviour."""
+    ignored = set(ignored)
+    return {
+        k: v for k, v in config.items() if k not in ignored and not (k in ADDED_SETTINGS and v == ADDED_SETTINGS[k])
+    }
+
+
 def run_identity(config: dict[str, Any]) -> str:
     """The digest of the settings that a run's data and weights depend on, whatever its length and place."""
-    kept = {k: v for k, v in config.items() if k not in RESUME_MAY_CHANGE + PATH_SETTINGS}
+    kept = identifying_settings(config, RESUME_MAY_CHANGE + PATH_SETTINGS)
     return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
 
 

@@ -53,6 +53,29 @@ def test_stored_image_and_label_come_from_the_same_state(mixing):
     assert 0.2 < share < 0.8
 
 
+class _CountingEnv(Path2DEnv):
+    resets = 0
+
+    def reset(self, **kw):
+        self.resets += 1
+        return super().reset(**kw)
+
+
+def test_a_collection_horizon_restarts_episodes_and_leaves_the_default_collection_as_it_was():
+    expert = TASK.make_expert(Path2DEnv())
+    runs = {}
+    for horizon in (0, 5):
+        env = _CountingEnv()
+        images, _, _ = collect(
+            env, expert, None, beta=1.0, mixing="blend", steps=40, rng=np.random.default_rng(3), horizon=horizon
+        )
+        runs[horizon] = images, env.resets
+    (full, full_resets), (short, short_resets) = runs[0], runs[5]
+    np.testing.assert_array_equal(full[:5], short[:5])  # the same first episode up to the horizon
+    assert not np.array_equal(full[5], short[5]), "then a new start"
+    assert full_resets <= 2 and short_resets == 1 + 40 // 5
+
+
 def _tiny_config(tmp_path, **overrides):
     kw = dict(
         iterations=2,

@@ -5,13 +5,17 @@ import os
 import signal
 import subprocess
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
 from tiny_run import TINY_FLAGS
 
+from bench.cache import settings_key
 from common.checkpoint import load_checkpoint
 from common.dataset import load_shard
+from common.run_files import ADDED_SETTINGS, run_identity
+from path2d.dagger_path2d import Config as Path2DConfig
 
 pytestmark = pytest.mark.slow  # runs the entry points in subprocesses
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,3 +119,11 @@ def test_starting_over_an_existing_run_is_refused_naming_resume_and_overwrite(un
     out = subprocess.run(_command(uninterrupted), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "--resume" in out.stderr and "--overwrite" in out.stderr
     assert (uninterrupted / "data" / "iter_001.pkl").read_bytes() == before
+
+
+def test_a_setting_added_later_keeps_the_identity_of_runs_saved_before_it_at_its_old_behaviour():
+    now = asdict(Path2DConfig())
+    before = {k: v for k, v in now.items() if k not in ADDED_SETTINGS}
+    assert run_identity(now) == run_identity(before) and settings_key(now) == settings_key(before)
+    changed = {**now, "collect_horizon": 5}
+    assert run_identity(changed) != run_identity(now) and settings_key(changed) != settings_key(now)
