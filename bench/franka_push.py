@@ -41,6 +41,7 @@ import torch
 from bench.cache import load, place
 from bench.jobs import Job, TrainingError, run_local, train_all, usable_cores
 from bench.probes import Probe
+from bench.run import METHODS
 from bench.stats import wilson_interval
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
@@ -49,10 +50,11 @@ from common.dataset import DatasetError
 from common.fileio import atomic_write_bytes
 from common.rollout import evaluate, expert_actor, policy_actor
 from franka_pick.dagger_franka import Config as FrankaConfig
+from franka_pick.env import MAX_EE_STEP, PUSH_STEPS
 from franka_pick.task import TASK
 
 PROG = "python -m bench.franka_push"
-METHODS = {"bc": {"beta_schedule": "constant", "beta_base": 1.0}, "dagger": {}}  # as bench.run's bc, dagger_blend
+COMPARED = ("bc", "dagger_blend")  # of bench.run's METHODS
 
 
 @dataclass
@@ -69,14 +71,14 @@ class Config:
     def __post_init__(self) -> None:
         check_minimum(self, 1, "seeds", "test_episodes")
         check_minimum(self, 0, "jobs")
-        if not 0 < self.push <= 0.2:
-            raise ValueError(f"--push must be in (0, 0.2] metres, got {self.push}")
+        if not 0 < self.push <= PUSH_STEPS * MAX_EE_STEP:
+            raise ValueError(f"--push must be in (0, {PUSH_STEPS * MAX_EE_STEP:g}] metres, got {self.push}")
         if self.test_episodes > VALIDATION_SEED:
             raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
         self.jobs = self.jobs or usable_cores()
 
 
-class Episodes:
+class PushTest:
     """The test episodes at one push: each policy's, and the expert's states to score it on."""
 
     def __init__(self, push: float, seeds: range) -> None:
@@ -114,7 +116,7 @@ def main() -> None:
     base = replace(FrankaConfig(), progress=False)
     runs = {
         method: [place(TASK.name, replace(base, seed=s, **changes), Path(cfg.work_dir)) for s in range(cfg.seeds)]
-        for method, changes in METHODS.items()
+        for method, changes in ((m, METHODS[m]) for m in COMPARED)
     }
     train_all(
         [Job(TASK.name, method, c) for method, configs in runs.items() for c in configs],
@@ -123,13 +125,13 @@ def main() -> None:
 
     torch.set_num_threads(1)
     seeds = range(cfg.test_episodes)
-    pushes = {"unpushed": Episodes(0.0, seeds), f"pushed {cfg.push:g} m": Episodes(cfg.push, seeds)}
+    pushes = {"unpushed": PushTest(0.0, seeds), f"pushed {cfg.push:g} m": PushTest(cfg.push, seeds)}
     result: dict[str, Any] = {"push": cfg.push, "test_episodes": cfg.test_episodes, "expert": {}, "methods": {}}
     print(f"\n{cfg.test_episodes} test episodes per policy (seeds 0-{cfg.test_episodes - 1}), one torch thread")
     for name, episodes in pushes.items():
         result["expert"][name] = sum(e.success for e in episodes.expert)
         print(f"FSM expert, {name}: {result['expert'][name]}/{cfg.test_episodes}")
-    header = f"{'method':<8} {'test':<16} {'successes per seed':<24} {'pooled (Wilson 95%)':<28} MSE own / expert's"
+    header = f"{'method':<12} {'test':<16} {'successes per seed':<24} {'pooled (Wilson 95%)':<28} MSE own / expert's"
     print(header)
     for method, configs in runs.items():
         scores = {name: [] for name in pushes}
@@ -143,7 +145,7 @@ def main() -> None:
             own = np.mean([s["mse_own_states"] for s in per_seed])
             theirs = np.mean([s["mse_expert_states"] for s in per_seed])
             print(
-                f"{method:<8} {name:<16} {' '.join(f'{w}/{cfg.test_episodes}' for w in wins):<24} "
+                f"{method:<12} {name:<16} {' '.join(f'{w}/{cfg.test_episodes}' for w in wins):<24} "
                 f"{pooled(wins, cfg.test_episodes):<28} {own:.4f} / {theirs:.4f}"
             )
     for episodes in pushes.values():

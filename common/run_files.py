@@ -199,8 +199,8 @@ class RunFiles:
         """The saved run's completed iterations, once its settings are shown to agree with cfg."""
         manifest = self._read_manifest()
         saved, done = manifest["config"], manifest["completed_iterations"]
-        # A setting added after the run was saved is taken at its default, the value the run had.
-        defaults = {f.name: f.default for f in fields(self.cfg)}
+        # A setting added after the run was saved is taken at the value that behaves as the run did.
+        defaults = {f.name: f.default for f in fields(self.cfg)} | ADDED_SETTINGS
         for name, value in self.config.items():
             if name in RESUME_MAY_CHANGE + PATH_SETTINGS:
                 continue

@@ -32,9 +32,9 @@ class Config(DaggerConfig):
     """DAgger on franka_pick."""
 
     iterations: int = new_default(DaggerConfig, "iterations", 20)
-    # The report's T is 200. At b = 0.3 the expert's weight is 0.09 from the third iteration on, and
-    # the early students' episodes run to the time limit without a grasp, so 200 steps hold about
-    # four starts: 154/200 held-out successes, against 190/200 with T = 600 (docs/RESULTS.md, "The
+    # The report's T is 200. At b = 0.3 the expert's weight is at most 0.09 from the third iteration
+    # on, and the early students' episodes run to the time limit without a grasp, so 200 steps hold
+    # about four starts: 154/200 held-out successes, against 190/200 with T = 600 (docs/RESULTS.md, "The
     # report's b = 0.3 learns with more steps per iteration").
     steps_per_iter: int = new_default(DaggerConfig, "steps_per_iter", 600)
     beta_base: float = new_default(DaggerConfig, "beta_base", 0.3)

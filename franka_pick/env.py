@@ -372,8 +372,8 @@ class FrankaPickEnv(gym.Env):
             raise ValueError(f"render_view must be one of {', '.join(RENDER_VIEWS)}, got {render_view!r}")
         if success not in SUCCESS_MODES:
             raise ValueError(f"success must be one of {', '.join(SUCCESS_MODES)}, got {success!r}")
-        if not 0 <= push <= 0.2:
-            raise ValueError(f"push must be in [0, 0.2] metres, got {push}")
+        if not 0 <= push <= PUSH_STEPS * MAX_EE_STEP:  # further, the arm's action bound would cut it short
+            raise ValueError(f"push must be in [0, {PUSH_STEPS * MAX_EE_STEP:g}] metres, got {push}")
         self.success = success
         self.push = float(push)
         self._push_at, self._push_step = -1, np.zeros(3)  # when, and the aim's move per step

@@ -1,7 +1,7 @@
 """What path2d's default run costs, against a cheaper one: CPU seconds and held-out success, seed by seed.
 
-    python -m bench.path2d_train_cost                                   # the default against --train-steps 300
-    python -m bench.path2d_train_cost --cheaper "--train-steps 200 --lr 3e-4" --seeds 5
+    python -m bench.path2d_cpu_cost                                   # the default against --train-steps 300
+    python -m bench.path2d_cpu_cost --cheaper "--train-steps 200 --lr 3e-4" --seeds 5
 
 Both are path2d.dagger_path2d's default command, the second with --cheaper's flags on top. Each
 training seed of each is a run in the benchmark's cache (bench/cache.py), trained the way
@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, replace
 
 import torch
 
-from bench.cache import load, place
+from bench.cache import load, place, settings_key
 from bench.jobs import Job, TrainingError, run_local, train_all, usable_cores
 from bench.stats import wilson_interval
 from common.checkpoint import CheckpointError, load_policy
@@ -43,7 +43,7 @@ from common.rollout import evaluate, policy_actor
 from path2d.dagger_path2d import Config as Path2DConfig
 from path2d.task import TASK
 
-PROG = "python -m bench.path2d_train_cost"
+PROG = "python -m bench.path2d_cpu_cost"
 
 
 @dataclass
@@ -68,11 +68,12 @@ class Config:
         default = replace(Path2DConfig(), progress=False)
         changed = parse_config(Path2DConfig, "--cheaper", shlex.split(self.cheaper), prog=f"{PROG} --cheaper")
         changes = {k: v for k, v in asdict(changed).items() if v != getattr(Path2DConfig(), k)}
-        if not changes:
-            raise ValueError("--cheaper changes nothing of the default command")
-        if {"models_dir", "data_dir", "resume", "overwrite", "seed"} & set(changes):
-            raise ValueError("--cheaper is for training settings; --seeds sets the seeds and the cache the folders")
-        return {"default": default, self.cheaper: replace(default, **changes)}
+        if "seed" in changes:
+            raise ValueError("--cheaper is for training settings; --seeds sets the seeds")
+        cheaper = replace(default, **changes)
+        if settings_key(asdict(cheaper)) == settings_key(asdict(default)):
+            raise ValueError("--cheaper changes no setting that the data or the weights depend on")
+        return {"default": default, self.cheaper: cheaper}
 
 
 def main() -> None:
@@ -86,7 +87,6 @@ def main() -> None:
     train_all(jobs, functools.partial(run_local, parallel=cfg.jobs, threads=1))
 
     torch.set_num_threads(1)
-    env = TASK.make_env(**Path2DConfig().task_kwargs().env)
     device = torch.device("cpu")
     print(f"\n{cfg.test_episodes} test episodes per run (seeds 0-{cfg.test_episodes - 1}); one torch thread per run")
     print(f"{'training':<34} {'CPU s per seed':<24} {'mean':>6} {'successes per seed':<22} {'pooled':>8}  Wilson 95%")
@@ -94,9 +94,13 @@ def main() -> None:
         cpu, wins = [], []
         for run_cfg in configs:
             run = load(run_cfg)
+            if any("cpu_seconds" not in row for row in run.rows):
+                raise ValueError(f"{run.models_dir}: trained before CPU seconds were recorded; delete {run.name}")
             cpu.append(sum(row["cpu_seconds"] for row in run.rows))
-            policy = load_policy(run.models_dir / "best.pth", TASK)[0].to(device)
-            episodes = evaluate(env, TASK, policy_actor(policy, device), range(cfg.test_episodes))
+            policy, ckpt = load_policy(run.models_dir / "best.pth", TASK)
+            env = TASK.make_env(**ckpt["env"])
+            episodes = evaluate(env, TASK, policy_actor(policy.to(device), device), range(cfg.test_episodes))
+            env.close()
             wins.append(sum(e.success for e in episodes))
         total, n = sum(wins), cfg.test_episodes * len(wins)
         low, high = wilson_interval(total, n)
@@ -104,7 +108,6 @@ def main() -> None:
             f"{name:<34} {' '.join(f'{c:.0f}' for c in cpu):<24} {statistics.mean(cpu):>6.0f} "
             f"{' '.join(f'{w}/{cfg.test_episodes}' for w in wins):<22} {total / n:>8.3f}  [{low:.3f}, {high:.3f}]"
         )
-    env.close()
 
 
 if __name__ == "__main__":
