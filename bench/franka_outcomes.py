@@ -1,6 +1,7 @@
 """How a FrankaPick driver's episodes end: successes, failures sorted by kind, and per shape on the sort task.
 
-    python -m bench.franka_outcomes --success placed --episodes 200 --seed 0       # the FSM expert
+    python -m bench.franka_outcomes --episodes 200 --seed 0                        # the FSM expert
+    python -m bench.franka_outcomes --success placed --noise 0.3                   # placing, its actions noisy
     python -m bench.franka_outcomes --model models/franka_pick/pretrained_place.pth --episodes 200 --seed 0
     python -m bench.franka_outcomes --model models/franka_pick/pretrained.pth --success placed  # trained under near
     python -m bench.franka_outcomes --model models/franka_pick/pretrained_sort.pth --episodes 200 --seed 0
@@ -8,7 +9,10 @@
 Episode k uses seed SEED + k, in the env the checkpoint stores (the default env for the expert),
 judged by its success criterion or by --success's: "near" (the report's: the cube's centre within
 e of the goal's) or "placed" (the cube lying at rest on the goal square, let go, for a few steps;
-FrankaPickEnv._placed). A failed episode is put under the first kind that fits:
+FrankaPickEnv._placed). `--noise` adds Gaussian noise of that standard deviation to every executed
+action (clipped to [-1, 1]), which drives the arm off the driver's own path, as a student's
+actions do under DAgger; the driver is still asked at every step. A failed episode is put under
+the first kind that fits:
 
     object off the table    it fell off the table;
     at the other goal       sort only: it ended within e of the other shape's goal, held or not;
@@ -74,11 +78,12 @@ class Config:
         "success criterion: near or placed; empty: the checkpoint's own (near for the expert)",
         choices=("", *SUCCESS_MODES),
     )
+    noise: float = arg(0.0, "std of Gaussian noise on every executed action (seeded by --seed)")
     json: str = arg("", "write the counts, failures by kind and their seeds to this JSON file")
 
     def __post_init__(self) -> None:
         check_minimum(self, 1, "episodes")
-        check_minimum(self, 0, "seed")
+        check_minimum(self, 0, "seed", "noise")
 
 
 @dataclass
@@ -153,6 +158,15 @@ def failure(
     return f"let go over the goal, {'on it but not placed at the end' if on_goal else 'ended off it'}"
 
 
+def with_noise(act: Actor, std: float, rng: np.random.Generator) -> Actor:
+    """`act` with Gaussian noise of standard deviation `std` added to each action, clipped to [-1, 1]."""
+
+    def noisy(obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        return np.clip(np.asarray(act(obs, info)) + rng.normal(0.0, std, 4), -1.0, 1.0).astype(np.float32)
+
+    return noisy
+
+
 def outcome(kind: str | None) -> str:
     """The sort breakdown's column of an episode that failed with `kind` (None: it succeeded)."""
     if kind is None:
@@ -172,6 +186,8 @@ def main() -> None:
     else:
         env = TASK.make_env(**({"success": cfg.success} if cfg.success else {}))
         act, label = expert_actor(TASK.make_expert(env)), "FSM expert"
+    if cfg.noise > 0:
+        act = with_noise(act, cfg.noise, np.random.default_rng(cfg.seed))
     goals = {shape: np.asarray(goal) for shape, goal in env.scene.goals.items()}
     watched = Watch(env)
     episodes: list[Episode] = []
@@ -191,8 +207,9 @@ def main() -> None:
     stats = describe(episodes)
     low, high = stats["wilson95"]
     lengths = [e.length for e in episodes if e.success]
+    noise = f", action noise {cfg.noise:g}" if cfg.noise else ""
     print(
-        f"{label}, {env.success} criterion, seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}: "
+        f"{label}, {env.success} criterion{noise}, seeds {cfg.seed}..{cfg.seed + cfg.episodes - 1}: "
         f"{stats['successes']}/{cfg.episodes} successes ({stats['success_rate']:.1%}, Wilson 95% {low:.1%}-{high:.1%})"
     )
     if lengths:
