@@ -2,6 +2,7 @@
 
     python -m bench.franka_push                        # BC and DAgger, 3 training seeds each, a 10 cm push
     python -m bench.franka_push --push 0.05 --seeds 1 --test-episodes 50
+    python -m bench.franka_push --methods bc --json bc.json   # one method: a process per method uses more cores
 
 Both methods are franka_pick.dagger_franka's default command; behaviour cloning (BC) has beta = 1
 in every iteration, so the expert drives all the collection, with the same iterations, steps and
@@ -54,7 +55,6 @@ from franka_pick.env import MAX_EE_STEP, PUSH_STEPS
 from franka_pick.task import TASK
 
 PROG = "python -m bench.franka_push"
-COMPARED = ("bc", "dagger_blend")  # of bench.run's METHODS
 
 
 @dataclass
@@ -62,6 +62,7 @@ class Config:
     """BC against DAgger on the Franka, with and without a push at test time."""
 
     push: float = arg(0.1, "how far the end effector is pushed once per test episode, metres")
+    methods: str = arg("bc,dagger_blend", f"comma-separated methods to compare, of {', '.join(METHODS)}")
     seeds: int = arg(3, "training seeds 0..S-1 per method")
     test_episodes: int = arg(200, "test episodes per policy and push, seeds 0..N-1")
     work_dir: str = arg("data/bench", "cache of training runs, one folder per run (shared with bench.run)")
@@ -76,6 +77,14 @@ class Config:
         if self.test_episodes > VALIDATION_SEED:
             raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
         self.jobs = self.jobs or usable_cores()
+        unknown = sorted(set(self.method_names) - set(METHODS))
+        if unknown or not self.method_names:
+            raise ValueError(f"--methods must name some of {', '.join(METHODS)}, got {self.methods!r}")
+
+    @property
+    def method_names(self) -> list[str]:
+        """The methods asked for, in order."""
+        return list(dict.fromkeys(name for name in self.methods.split(",") if name))
 
 
 class PushTest:
@@ -116,7 +125,7 @@ def main() -> None:
     base = replace(FrankaConfig(), progress=False)
     runs = {
         method: [place(TASK.name, replace(base, seed=s, **changes), Path(cfg.work_dir)) for s in range(cfg.seeds)]
-        for method, changes in ((m, METHODS[m]) for m in COMPARED)
+        for method, changes in ((m, METHODS[m]) for m in cfg.method_names)
     }
     train_all(
         [Job(TASK.name, method, c) for method, configs in runs.items() for c in configs],
