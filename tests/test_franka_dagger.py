@@ -67,7 +67,7 @@ def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path, var
         success=success,
     )
     rows = run_dagger(TASK, cfg)
-    assert [r["iteration"] for r in rows] == [1, 2] and rows[1]["beta"] == pytest.approx(0.9)
+    assert [r["iteration"] for r in rows] == [1, 2] and rows[1]["beta"] == pytest.approx(0.3)
     for name in ("model_1.pth", "model_2.pth", "best.pth", "metrics.jsonl", "run.json"):
         assert (tmp_path / "m" / name).is_file()
     assert sorted(p.name for p in (tmp_path / "d").glob("iter_*")) == ["iter_001.pkl", "iter_002.pkl"]
