@@ -162,7 +162,8 @@ def with_noise(act: Actor, std: float, rng: np.random.Generator) -> Actor:
     """`act` with Gaussian noise of standard deviation `std` added to each action, clipped to [-1, 1]."""
 
     def noisy(obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        return np.clip(np.asarray(act(obs, info)) + rng.normal(0.0, std, 4), -1.0, 1.0).astype(np.float32)
+        action = np.asarray(act(obs, info))
+        return np.clip(action + rng.normal(0.0, std, action.shape), -1.0, 1.0).astype(np.float32)
 
     return noisy
 

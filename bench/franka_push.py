@@ -93,14 +93,15 @@ class PushTest:
     def __init__(self, push: float, seeds: range) -> None:
         self.env = TASK.make_env(**{**FrankaConfig().task_kwargs().env, "push": push})
         self.seeds = seeds
-        probe = Probe(expert_actor(TASK.make_expert(self.env)), TASK.make_expert(self.env), keep_states=True)
+        self.labeller = TASK.make_expert(self.env)  # the FSM reads its phase off each state, so one serves all
+        probe = Probe(expert_actor(self.labeller), self.labeller, keep_states=True)
         self.expert = evaluate(self.env, TASK, probe, seeds)
         self.expert_images, self.expert_labels = np.stack(probe.images), np.stack(probe.labels)
 
     def score(self, policy: torch.nn.Module) -> dict[str, Any]:
         """Successes of `policy`, and its MSE to the expert on its own states and on the expert's."""
         device = torch.device("cpu")
-        probe = Probe(policy_actor(policy, device), TASK.make_expert(self.env))
+        probe = Probe(policy_actor(policy, device), self.labeller)
         successes = sum(e.success for e in evaluate(self.env, TASK, probe, self.seeds))
         with torch.no_grad():
             policy.eval()
