@@ -17,8 +17,9 @@ train.log; or Ray tasks with --ray), then evaluates them. The weights depend on
 by a hash of its settings (bench/cache.py). A run whose run.json says it completed with those
 settings is reused; an unfinished one is resumed; so a rerun, or one after a kill, trains only
 what is missing. A run that fails is reported with its log and the others are trained; the
-call then stops with an error, before evaluating. Evaluations are redone every time
-(bench/probes.py, bench/stats.py).
+call then stops with an error, before evaluating. Evaluations are redone every time, each in
+an env of its own, --jobs at once (bench/evaluation.py, bench/probes.py, bench/stats.py); the
+numbers depend on --threads-per-run, not on --jobs. With --ray they are played on this machine.
 
 Test episodes use seeds 0..N-1, below the validation and collection seeds of training. Writes
 OUT/results.json (every number, and per task the date, command line, machine and settings of
@@ -49,9 +50,10 @@ import torch
 
 from bench import figures
 from bench.cache import NOT_SETTINGS, Run, load, place
+from bench.evaluation import Evaluation, Played, play_all, torch_threads
 from bench.franka_render_speed import OURS, STOCK, compare
 from bench.jobs import Job, Runner, TrainingError, run_local, train_all, usable_cores
-from bench.probes import Probe, describe
+from bench.probes import describe
 from bench.report import machine, read_results, summary, update_results
 from bench.stats import across_seeds, pool_curves, versus
 from bench.tasks import TASKS, TaskSpec
@@ -59,7 +61,7 @@ from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
 from common.dagger import VALIDATION_SEED, DaggerConfig
 from common.dataset import AggregatedDataset, DatasetError
-from common.rollout import Actor, Episode, evaluate, expert_actor, policy_actor, resolve_device
+from common.rollout import resolve_device
 from common.train import mse
 
 PROG = "python -m bench.run"
@@ -110,12 +112,15 @@ class Config:
     device: str = arg("auto", "torch device: auto (cuda when present), cpu, cuda")
     jobs: int = arg(
         0,
-        "training runs at once on this machine, each a process of --threads-per-run threads. 0: the usable "
+        "training runs, then evaluations, at once on this machine, each a process of --threads-per-run threads. "
+        "0: the usable "
         f"cores (here {usable_cores()}) divided by --threads-per-run. Keep --jobs x --threads-per-run within the "
         "cores (more only slows each run down) and --jobs x a run's memory within the machine's",
     )
     threads_per_run: int = arg(
-        1, "torch threads (and OMP_NUM_THREADS) of each training run: its weights depend on this, not on --jobs"
+        1,
+        "torch threads (and OMP_NUM_THREADS) of each training run and evaluation process: the weights and numbers "
+        "depend on this, not on --jobs",
     )
     ray: str = arg(
         "",
@@ -222,93 +227,57 @@ def runner(cfg: Config) -> Runner:
     return functools.partial(ray_runs.run_on_ray, address=cfg.ray, threads=cfg.threads_per_run)
 
 
-class TestEpisodes(NamedTuple):
-    """A driver on the test episodes.
-
-    Attributes:
-        stats: bench.probes.describe's results (with the run's details, for a trained policy).
-        positions: the robot's (x, y) at every step, (steps, 2); empty when the task tracks none.
-    """
-
-    stats: dict[str, Any]
-    positions: np.ndarray
-
-
 class TaskBench:
-    """Measures the trained runs of one task, on one env and expert."""
+    """Measures the trained runs of one task.
+
+    Args:
+        spec: the task.
+        cfg: the call's settings; its evaluations are played in --jobs processes (bench/evaluation.py).
+    """
 
     def __init__(self, spec: TaskSpec, cfg: Config) -> None:
         self.spec, self.cfg = spec, cfg
         self.base = base_config(spec, cfg)
-        kwargs = self.base.task_kwargs()
-        self.env = spec.task.make_env(**kwargs.env)
-        self.expert = spec.task.make_expert(self.env, **kwargs.expert)
         self.device = resolve_device(cfg.device)
         self.work_dir = Path(cfg.work_dir)
-        self._tests: dict[Path, TestEpisodes] = {}  # models folder -> its best.pth's test episodes
+        self.processes = max(1, cfg.jobs or usable_cores() // cfg.threads_per_run)
 
-    def episodes(self, act: Actor, seeds: range, keep_states: bool = False) -> tuple[list[Episode], Probe]:
-        """Run `act` on these seeds, asking the expert about every state."""
-        probe = Probe(act, self.expert, keep_states, self.spec.position)
-        return evaluate(self.env, self.spec.task, probe, seeds, flags=self.spec.flags), probe
+    def evaluation(self, model: Path | None, episodes: int, keep_states: bool = False) -> Evaluation:
+        """A checkpoint (the expert when None) on seeds 0..episodes-1."""
+        kwargs = self.base.task_kwargs()
+        return Evaluation(
+            self.spec.task.name,
+            kwargs.env,
+            kwargs.expert,
+            str(model or ""),
+            tuple(range(episodes)),
+            keep_states,
+            str(self.device),
+        )
 
     def load(self, path: Path) -> torch.nn.Module:
         """A checkpoint's policy, on the benchmark's device."""
         return load_policy(path, self.spec.task)[0].to(self.device)
 
-    def test(self, act: Actor) -> TestEpisodes:
-        """`act` on the test episodes."""
-        episodes, probe = self.episodes(act, range(self.cfg.test_episodes))
-        return TestEpisodes(describe(episodes), np.array(probe.positions))
+    def curve_iterations(self, run: Run) -> list[int]:
+        """The iterations of `run` on its curves: every --curve-every'th and the last."""
+        return sorted({*range(1, run.cfg.iterations + 1, self.cfg.curve_every), run.cfg.iterations})
 
-    def test_run(self, run: Run) -> TestEpisodes:
-        """best.pth of `run` on the test episodes (measured once per run)."""
-        if run.models_dir not in self._tests:
-            tested = self.test(policy_actor(self.load(run.models_dir / "best.pth"), self.device))
-            stats = {
-                "seed": run.cfg.seed,
-                **tested.stats,
-                "run": run.name,
-                "wall_seconds": run.wall_seconds,
-                "resumed_after_iteration": run.resumed_after,
-            }
-            self._tests[run.models_dir] = TestEpisodes(stats, tested.positions)
-        return self._tests[run.models_dir]
-
-    def expert_states(self) -> AggregatedDataset:
-        """The states the expert visits on the curve episodes, with its labels.
+    def expert_states(self, played: Played) -> AggregatedDataset:
+        """The states the expert visited on the curve episodes, with its labels.
 
         Kept as a dataset shard so that common.train.mse scores policies on it exactly as
         training scores D.
         """
-        _, probe = self.episodes(expert_actor(self.expert), range(self.cfg.curve_episodes), keep_states=True)
+        images, labels = np.stack(played.images), np.stack(played.labels).astype(np.float32)
         dataset = AggregatedDataset(
             self.work_dir / self.spec.task.name / "expert_states",
             self.spec.task.name,
-            self.env.observation_space.shape,
-            self.env.action_space.shape[0],
+            images.shape[1:],
+            labels.shape[1],
         )
-        dataset.aggregate(1, np.stack(probe.images), np.stack(probe.labels).astype(np.float32))
+        dataset.aggregate(1, images, labels)
         return dataset
-
-    def curve(self, run: Run, states: AggregatedDataset) -> list[dict[str, Any]]:
-        """Every --curve-every'th model of `run` (and the last) on the curve episodes and on the expert's states."""
-        n = run.cfg.iterations
-        rows = []
-        for i in sorted({*range(1, n + 1, self.cfg.curve_every), n}):
-            policy = self.load(run.models_dir / f"model_{i}.pth")
-            episodes, probe = self.episodes(policy_actor(policy, self.device), range(self.cfg.curve_episodes))
-            rows.append(
-                {
-                    "iteration": i,
-                    "expert_labels": run.rows[i - 1]["dataset_samples"],
-                    "successes": sum(e.success for e in episodes),
-                    "episodes": len(episodes),
-                    "mse_own_states": probe.mse,
-                    "mse_expert_states": mse(policy, states, np.arange(len(states)), self.device),
-                }
-            )
-        return rows
 
     def measure(self, runs_plan: RunPlan, out: Path) -> dict[str, Any]:
         """Every measurement of this task; writes its figures to `out`.
@@ -322,18 +291,45 @@ class TaskBench:
         """
         name, cfg = self.spec.task.name, self.cfg
         runs = {method: [load(c) for c in configs] for method, configs in runs_plan.methods.items()}
-        expert = self.test(expert_actor(self.expert))
-        tests = {method: [self.test_run(r) for r in rs] for method, rs in runs.items()}
-        methods = {"expert": expert.stats} | {m: across_seeds([t.stats for t in ts]) for m, ts in tests.items()}
-        states = self.expert_states()
-        curves = {method: pool_curves([self.curve(r, states) for r in runs[method]]) for method in CURVE_METHODS}
-        sweep = [
-            {"beta_base": b, **across_seeds([self.test_run(load(c)).stats for c in configs])}
-            for b, configs in runs_plan.sweep.items()
+        sweep_runs = {b: [load(c) for c in configs] for b, configs in runs_plan.sweep.items()}
+        # Every evaluation of the task at once, the 200-episode tests first: the sweep's b = 0.9 is
+        # DAgger blend's seed 0, so runs are tested once each, by folder.
+        tested = {
+            r.models_dir: r
+            for r in [*(r for rs in runs.values() for r in rs), *(r for rs in sweep_runs.values() for r in rs)]
+        }
+        on_curves = [(r, i) for m in CURVE_METHODS for r in runs[m] for i in self.curve_iterations(r)]
+        evaluations = [
+            self.evaluation(None, cfg.test_episodes),
+            *(self.evaluation(folder / "best.pth", cfg.test_episodes) for folder in tested),
+            self.evaluation(None, cfg.curve_episodes, keep_states=True),
+            *(self.evaluation(r.models_dir / f"model_{i}.pth", cfg.curve_episodes) for r, i in on_curves),
         ]
+        played = iter(play_all(evaluations, self.processes, cfg.threads_per_run))
+        expert = next(played)
+        tests = {folder: next(played) for folder in tested}
+        states = self.expert_states(next(played))
+        curve_rows = {(r.models_dir, i): self.curve_row(r, i, next(played), states) for r, i in on_curves}
+
+        def test_stats(run: Run) -> dict[str, Any]:
+            return {
+                "seed": run.cfg.seed,
+                **describe(tests[run.models_dir].episodes),
+                "run": run.name,
+                "wall_seconds": run.wall_seconds,
+                "resumed_after_iteration": run.resumed_after,
+            }
+
+        methods = {"expert": describe(expert.episodes)} | {
+            m: across_seeds([test_stats(r) for r in rs]) for m, rs in runs.items()
+        }
+        curves = {
+            m: pool_curves([[curve_rows[r.models_dir, i] for i in self.curve_iterations(r)] for r in runs[m]])
+            for m in CURVE_METHODS
+        }
+        sweep = [{"beta_base": b, **across_seeds([test_stats(r) for r in rs])} for b, rs in sweep_runs.items()]
         default, retrain = runs["dagger_blend"][0], load(runs_plan.retrain)
         costs = self.costs(runs["dagger_blend"], retrain)
-        self.env.close()
         title = f"{name}, {cfg.train_seeds} seed(s) pooled"
         written = {
             f"{name}_labels.png": lambda p: figures.plot_label_curve(curves, p, title),
@@ -345,7 +341,9 @@ class TaskBench:
         }
         if self.spec.position:
             # Beside the expert, the training seed 0 runs of BC and of the default DAgger.
-            visits = {"expert": expert.positions} | {m: tests[m][0].positions for m in ("bc", "dagger_blend")}
+            visits = {"expert": expert.positions} | {
+                m: tests[runs[m][0].models_dir].positions for m in ("bc", "dagger_blend")
+            }
             written[f"{name}_visits.png"] = lambda p: figures.plot_visits(visits, self.spec.world, p, name)
         for file, plot in written.items():
             plot(out / file)
@@ -358,6 +356,18 @@ class TaskBench:
             "beta_sweep": sweep,
             "costs": costs,
             "figures": sorted(written),
+        }
+
+    def curve_row(self, run: Run, iteration: int, played: Played, states: AggregatedDataset) -> dict[str, Any]:
+        """A point of `run`'s curves: its model of `iteration` on the curve episodes and on the expert's states."""
+        policy = self.load(run.models_dir / f"model_{iteration}.pth")
+        return {
+            "iteration": iteration,
+            "expert_labels": run.rows[iteration - 1]["dataset_samples"],
+            "successes": sum(e.success for e in played.episodes),
+            "episodes": len(played.episodes),
+            "mse_own_states": played.mse,
+            "mse_expert_states": mse(policy, states, np.arange(len(states)), self.device),
         }
 
     def costs(self, defaults: list[Run], retrain: Run) -> dict[str, Any]:
@@ -417,12 +427,14 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
     plans = {name: plan(TASKS[name], cfg) for name in cfg.task_names}
     train_all([job for name, runs_plan in plans.items() for job in runs_plan.jobs(name)], runner(cfg))
     for name, runs_plan in plans.items():
+        with torch_threads(cfg.threads_per_run):  # as in the evaluation processes, whatever --jobs is
+            measured = TaskBench(TASKS[name], cfg).measure(runs_plan, path.parent)
         entry = {
             "date": datetime.now().astimezone().isoformat(timespec="seconds"),
             "command": command,
             "machine": machine(),
             "config": asdict(cfg),
-            **TaskBench(TASKS[name], cfg).measure(runs_plan, path.parent),
+            **measured,
         }
         results = update_results(path, name, entry)
     return results

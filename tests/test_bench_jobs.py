@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from bench import cache, jobs, run
+from bench import cache, evaluation, jobs, run
 
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 
@@ -113,3 +113,16 @@ def test_jobs_default_to_the_cores_over_the_threads_per_run(monkeypatch):
     assert run.Config(threads_per_run=16).jobs == 1 and run.Config(jobs=5).jobs == 5
     with pytest.raises(ValueError, match="--jobs is for this machine"):
         run.Config(jobs=2, ray="auto")
+
+
+def test_an_evaluation_measures_the_same_in_any_process_after_any_other():
+    # franka_pick keeps PyBullet solver state across resets: each evaluation's fresh env keeps it its own.
+    def franka(seeds):
+        return evaluation.Evaluation("franka_pick", {"image_size": 32}, {}, "", seeds)
+
+    alone = evaluation.play(franka((3, 4)))
+    before, after = evaluation.play_all([franka((0, 1, 2)), franka((3, 4))], processes=2, threads=1)
+    assert [e.seed for e in after.episodes] == [3, 4] and len(before.episodes) == 3
+    for ours, theirs in zip(after.episodes, alone.episodes, strict=True):
+        assert (ours.success, ours.final_error, ours.length) == (theirs.success, theirs.final_error, theirs.length)
+    assert after.mse == alone.mse and after.mse == 0.0  # the expert drives: its actions are its labels
