@@ -6,14 +6,11 @@ import json
 from pathlib import Path
 
 import pytest
-import torch
 
 from bench import cache, evaluation, jobs, run
+from bench.parallel_speed import numbers, run_differences
 
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
-
-# Besides the *_seconds fields, results.json fields that say how fast something ran or what an earlier call trained.
-TIMING = ("steps_per_second", "resumed_after_iteration")
 
 
 def quick(tmp_path: Path, name: str, *flags: str) -> tuple[dict, Path]:
@@ -23,31 +20,10 @@ def quick(tmp_path: Path, name: str, *flags: str) -> tuple[dict, Path]:
     return json.loads((out / "results.json").read_text())["tasks"]["path2d"], work
 
 
-def numbers(entry: dict) -> dict:
-    """A results.json entry without the call's own details and without timing fields."""
-
-    def strip(x):
-        if isinstance(x, dict):
-            return {k: strip(v) for k, v in x.items() if k not in TIMING and not k.endswith("_seconds")}
-        return [strip(v) for v in x] if isinstance(x, list) else x
-
-    return strip({k: v for k, v in entry.items() if k not in ("date", "command", "machine", "config")})
-
-
-def _files(work: Path, pattern: str) -> list[Path]:
-    return sorted(p.relative_to(work) for p in work.rglob(pattern))
-
-
 def assert_same_runs(work: Path, other: Path) -> None:
     """Both caches hold the same runs, with the same weights and the same dataset shards."""
-    models = _files(work, "model_*.pth") + _files(work, "best.pth")
-    assert models and models == _files(other, "model_*.pth") + _files(other, "best.pth")
-    for path in models:
-        ours, theirs = (torch.load(w / path, weights_only=True)["state_dict"] for w in (work, other))
-        assert ours.keys() == theirs.keys() and all(torch.equal(ours[k], theirs[k]) for k in ours), path
-    shards = _files(work, "iter_*.pkl")
-    assert shards and shards == _files(other, "iter_*.pkl")
-    assert all((work / s).read_bytes() == (other / s).read_bytes() for s in shards)
+    assert list(work.rglob("model_*.pth")) and list(work.rglob("iter_*.pkl"))
+    assert run_differences(work, other) == []
 
 
 def test_two_jobs_at_once_train_the_runs_of_one_at_a_time(tmp_path, capsys):

@@ -10,7 +10,9 @@ from bench import cache, run
 os.environ.setdefault(run.LOCAL_ONLY, "0")  # before Ray is imported: the local instance listens on 127.0.0.1 only
 pytest.importorskip("ray", reason="ray is not installed (pip install -r requirements-ray.txt)")
 
-from test_bench_jobs import assert_same_runs, numbers, quick  # noqa: E402  (after the skip, like ray itself)
+from test_bench_jobs import assert_same_runs, quick  # noqa: E402  (after the skip, like ray itself)
+
+from bench.parallel_speed import numbers  # noqa: E402
 
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 

@@ -3,8 +3,9 @@ from dataclasses import asdict
 from pathlib import Path
 
 import pytest
+import torch
 
-from bench import cache, probes, report, run, stats
+from bench import cache, parallel_speed, probes, report, run, stats
 from common.rollout import Episode
 from franka_pick.dagger_franka import Config as FrankaConfig
 from path2d.dagger_path2d import Config as Path2DConfig
@@ -176,3 +177,29 @@ def test_a_malformed_cache_manifest_is_refused_naming_it(tmp_path, text):
     with pytest.raises(ValueError, match="run.json: (unreadable|malformed run manifest)"):
         cache.progress(cfg)
     assert manifest.read_text() == text
+
+
+def test_two_caches_differ_by_every_weight_shard_and_file_that_one_holds_alone(tmp_path):
+    def cache_with(folder, weight, shard):
+        (folder / "run" / "models").mkdir(parents=True)
+        (folder / "run" / "data").mkdir()
+        torch.save({"state_dict": {"w": torch.tensor([1.0, weight])}}, folder / "run" / "models" / "model_1.pth")
+        (folder / "run" / "data" / "iter_001.pkl").write_bytes(shard)
+        return folder
+
+    a = cache_with(tmp_path / "a", 2.0, b"shard")
+    assert parallel_speed.run_differences(a, cache_with(tmp_path / "b", 2.0, b"shard")) == []
+    assert parallel_speed.run_differences(a, cache_with(tmp_path / "c", 2.5, b"shard")) == [
+        "run/models/model_1.pth: other weights"
+    ]
+    assert parallel_speed.run_differences(a, cache_with(tmp_path / "d", 2.0, b"shart")) == [
+        "run/data/iter_001.pkl: other bytes"
+    ]
+    (tmp_path / "d" / "run" / "models" / "best.pth").write_bytes(b"")
+    assert "run/models/best.pth: in one cache only" in parallel_speed.run_differences(a, tmp_path / "d")
+
+
+def test_parallel_speed_needs_two_modes(capsys):
+    with pytest.raises(SystemExit) as stop:
+        parallel_speed.main(["--modes", "--jobs 2"])
+    assert stop.value.code == 2 and "--modes needs two or more modes" in capsys.readouterr().err
