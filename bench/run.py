@@ -230,17 +230,38 @@ def runner(cfg: Config) -> Runner:
 class TaskBench:
     """Measures the trained runs of one task.
 
+    Its `evaluations` are played by the caller, together with the other tasks' (bench/evaluation.py),
+    and handed to `measure`.
+
     Args:
         spec: the task.
-        cfg: the call's settings; its evaluations are played in --jobs processes (bench/evaluation.py).
+        cfg: the call's settings.
+        runs_plan: the task's runs, all trained.
     """
 
-    def __init__(self, spec: TaskSpec, cfg: Config) -> None:
+    def __init__(self, spec: TaskSpec, cfg: Config, runs_plan: RunPlan) -> None:
         self.spec, self.cfg = spec, cfg
         self.base = base_config(spec, cfg)
         self.device = resolve_device(cfg.device)
         self.work_dir = Path(cfg.work_dir)
-        self.processes = max(1, cfg.jobs or usable_cores() // cfg.threads_per_run)
+        self.runs = {method: [load(c) for c in configs] for method, configs in runs_plan.methods.items()}
+        self.sweep_runs = {b: [load(c) for c in configs] for b, configs in runs_plan.sweep.items()}
+        self.retrain = load(runs_plan.retrain)
+        # The sweep's b = 0.9 is DAgger blend's seed 0 on path2d: each run is tested once, by folder.
+        every = [*(r for rs in self.runs.values() for r in rs), *(r for rs in self.sweep_runs.values() for r in rs)]
+        self.tested = {r.models_dir: r for r in every}
+        self.on_curves = [(r, i) for m in CURVE_METHODS for r in self.runs[m] for i in self.curve_iterations(r)]
+
+    @property
+    def evaluations(self) -> list[Evaluation]:
+        """Every evaluation that `measure` needs, in the order it takes them: the 200-episode tests first."""
+        cfg = self.cfg
+        return [
+            self.evaluation(None, cfg.test_episodes),
+            *(self.evaluation(folder / "best.pth", cfg.test_episodes) for folder in self.tested),
+            self.evaluation(None, cfg.curve_episodes, keep_states=True),
+            *(self.evaluation(r.models_dir / f"model_{i}.pth", cfg.curve_episodes) for r, i in self.on_curves),
+        ]
 
     def evaluation(self, model: Path | None, episodes: int, keep_states: bool = False) -> Evaluation:
         """A checkpoint (the expert when None) on seeds 0..episodes-1."""
@@ -279,37 +300,22 @@ class TaskBench:
         dataset.aggregate(1, images, labels)
         return dataset
 
-    def measure(self, runs_plan: RunPlan, out: Path) -> dict[str, Any]:
+    def measure(self, played: list[Played], out: Path) -> dict[str, Any]:
         """Every measurement of this task; writes its figures to `out`.
 
         Args:
-            runs_plan: the task's runs, all trained.
+            played: what each of `evaluations` measured, in its order.
             out: the folder of the figures.
 
         Returns:
             The task's part of results.json.
         """
-        name, cfg = self.spec.task.name, self.cfg
-        runs = {method: [load(c) for c in configs] for method, configs in runs_plan.methods.items()}
-        sweep_runs = {b: [load(c) for c in configs] for b, configs in runs_plan.sweep.items()}
-        # Every evaluation of the task at once, the 200-episode tests first: the sweep's b = 0.9 is
-        # DAgger blend's seed 0, so runs are tested once each, by folder.
-        tested = {
-            r.models_dir: r
-            for r in [*(r for rs in runs.values() for r in rs), *(r for rs in sweep_runs.values() for r in rs)]
-        }
-        on_curves = [(r, i) for m in CURVE_METHODS for r in runs[m] for i in self.curve_iterations(r)]
-        evaluations = [
-            self.evaluation(None, cfg.test_episodes),
-            *(self.evaluation(folder / "best.pth", cfg.test_episodes) for folder in tested),
-            self.evaluation(None, cfg.curve_episodes, keep_states=True),
-            *(self.evaluation(r.models_dir / f"model_{i}.pth", cfg.curve_episodes) for r, i in on_curves),
-        ]
-        played = iter(play_all(evaluations, self.processes, cfg.threads_per_run))
-        expert = next(played)
-        tests = {folder: next(played) for folder in tested}
-        states = self.expert_states(next(played))
-        curve_rows = {(r.models_dir, i): self.curve_row(r, i, next(played), states) for r, i in on_curves}
+        name, cfg, runs = self.spec.task.name, self.cfg, self.runs
+        results = iter(played)
+        expert = next(results)
+        tests = {folder: next(results) for folder in self.tested}
+        states = self.expert_states(next(results))
+        curve_rows = {(r.models_dir, i): self.curve_row(r, i, next(results), states) for r, i in self.on_curves}
 
         def test_stats(run: Run) -> dict[str, Any]:
             return {
@@ -327,8 +333,8 @@ class TaskBench:
             m: pool_curves([[curve_rows[r.models_dir, i] for i in self.curve_iterations(r)] for r in runs[m]])
             for m in CURVE_METHODS
         }
-        sweep = [{"beta_base": b, **across_seeds([test_stats(r) for r in rs])} for b, rs in sweep_runs.items()]
-        default, retrain = runs["dagger_blend"][0], load(runs_plan.retrain)
+        sweep = [{"beta_base": b, **across_seeds([test_stats(r) for r in rs])} for b, rs in self.sweep_runs.items()]
+        default, retrain = runs["dagger_blend"][0], self.retrain
         costs = self.costs(runs["dagger_blend"], retrain)
         title = f"{name}, {cfg.train_seeds} seed(s) pooled"
         written = {
@@ -426,9 +432,15 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
     results = read_results(path)  # a file that cannot be updated stops the call before any training
     plans = {name: plan(TASKS[name], cfg) for name in cfg.task_names}
     train_all([job for name, runs_plan in plans.items() for job in runs_plan.jobs(name)], runner(cfg))
-    for name, runs_plan in plans.items():
+    benches = {name: TaskBench(TASKS[name], cfg, runs_plan) for name, runs_plan in plans.items()}
+    # Every task's evaluations in one set of processes, started once (bench/evaluation.py).
+    wanted = {name: bench.evaluations for name, bench in benches.items()}
+    processes = max(1, cfg.jobs or usable_cores() // cfg.threads_per_run)
+    played = iter(play_all([e for es in wanted.values() for e in es], processes, cfg.threads_per_run))
+    for name, bench in benches.items():
+        task_played = [next(played) for _ in wanted[name]]
         with torch_threads(cfg.threads_per_run):  # as in the evaluation processes, whatever --jobs is
-            measured = TaskBench(TASKS[name], cfg).measure(runs_plan, path.parent)
+            measured = bench.measure(task_played, path.parent)
         entry = {
             "date": datetime.now().astimezone().isoformat(timespec="seconds"),
             "command": command,

@@ -71,6 +71,11 @@ class DaggerConfig:
     )
     lr: float = arg(1e-4, "Adam learning rate")
     train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
+    train_patience: int = arg(
+        0,
+        "stop an iteration's training early once the held-out loss, measured every 100 steps, has not fallen "
+        "for this many measurements (0: take every step)",
+    )
     retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
     explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")
     collect_horizon: int = arg(
@@ -105,7 +110,7 @@ class DaggerConfig:
         check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
         check_range(self, 0, 8, "augment_shift")
         check_range(self, 0, 1, "explore_noise")
-        check_range(self, 0, 100_000, "collect_horizon")
+        check_range(self, 0, 100_000, "collect_horizon", "train_patience")
         check_range(self, MIN_IMAGE_SIZE, MAX_IMAGE_SIZE, "image_size")
         check_range(self, 0, SEED_LIMIT - 1, "seed")
         if self.retrain_epochs == 0 and self.train_steps == 0:
@@ -304,6 +309,7 @@ def _iterate(
                 device=device,
                 progress=cfg.progress,
                 shift=cfg.augment_shift,
+                patience=cfg.train_patience,
             )
         with _phase(i, "evaluate", seconds):
             act = policy_actor(policy, device)
@@ -319,6 +325,7 @@ def _iterate(
                 "dataset_bytes": dataset.nbytes,
                 "train_loss": fit["train_loss"],
                 "val_loss": fit["val_loss"],
+                "train_steps_taken": fit["steps"],
                 "val_success_rate": scores["success_rate"],
                 "val_mean_final_error": scores["mean_final_error"],
                 "collect_seconds": seconds["collect"],

@@ -12,6 +12,7 @@ from common.cli import progress_bar
 from common.dataset import AggregatedDataset
 
 VALIDATION_EVERY = 10  # sample k of D is held out for validation when k % 10 == 0
+PATIENCE_CHECK_EVERY = 100  # with a patience, steps between measurements of the held-out loss
 
 
 def validation_mask(n: int) -> np.ndarray:
@@ -69,8 +70,9 @@ def train_policy(
     device: torch.device,
     progress: bool = True,
     shift: int = 0,
+    patience: int = 0,
 ) -> dict[str, float]:
-    """Take `steps` Adam steps on random minibatches of D's training split.
+    """Take `steps` Adam steps on random minibatches of D's training split, or fewer with a patience.
 
     Args:
         model: the policy, trained in place.
@@ -82,9 +84,12 @@ def train_policy(
         device: where to train.
         progress: show a progress bar (on a terminal only).
         shift: if > 0, each training image is translated by up to this many pixels (random_shift).
+        patience: if > 0, the held-out loss is measured every PATIENCE_CHECK_EVERY steps, and training
+            stops once it has not fallen below its lowest for this many measurements in a row.
 
     Returns:
-        {"train_loss": mean loss of the last quarter of steps, "val_loss": MSE on D's held-out split}.
+        {"train_loss": mean loss of the last quarter of steps, "val_loss": MSE on D's held-out split,
+        "steps": the steps taken}.
     """
     held_out = validation_mask(len(dataset))
     train_idx, val_idx = np.flatnonzero(~held_out), np.flatnonzero(held_out)
@@ -92,7 +97,8 @@ def train_policy(
         raise ValueError("the dataset has no training samples")
     model.train()
     running = []
-    for _ in progress_bar(range(steps), desc="train", leave=False, enabled=progress):
+    lowest, stale = math.inf, 0
+    for step in progress_bar(range(1, steps + 1), desc="train", leave=False, enabled=progress):
         pick = torch.randint(len(train_idx), (min(batch_size, len(train_idx)),), generator=generator)
         images, actions = dataset.gather(train_idx[pick.numpy()])
         x = torch.from_numpy(images)
@@ -105,9 +111,16 @@ def train_policy(
         running.append(loss.item())
         if not math.isfinite(running[-1]):
             raise FloatingPointError(f"the training loss became {running[-1]} at step {len(running)}; stopped")
+        if patience and step % PATIENCE_CHECK_EVERY == 0 and len(val_idx):
+            held_out_loss = mse(model, dataset, val_idx, device)
+            model.train()
+            lowest, stale = (held_out_loss, 0) if held_out_loss < lowest else (lowest, stale + 1)
+            if stale >= patience:
+                break
     # Report the loss of the last quarter of steps: the start of a warm-started run is stale.
     tail = running[-max(1, len(running) // 4) :] if running else [float("nan")]
     return {
         "train_loss": float(np.mean(tail)),
         "val_loss": mse(model, dataset, val_idx, device),
+        "steps": len(running),
     }

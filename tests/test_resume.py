@@ -125,5 +125,6 @@ def test_a_setting_added_later_keeps_the_identity_of_runs_saved_before_it_at_its
     now = asdict(Path2DConfig())
     before = {k: v for k, v in now.items() if k not in ADDED_SETTINGS}
     assert run_identity(now) == run_identity(before) and settings_key(now) == settings_key(before)
-    changed = {**now, "collect_horizon": 5}
-    assert run_identity(changed) != run_identity(now) and settings_key(changed) != settings_key(now)
+    for name in ADDED_SETTINGS:
+        changed = {**now, name: 5}
+        assert run_identity(changed) != run_identity(now) and settings_key(changed) != settings_key(now), name
