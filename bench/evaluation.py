@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import multiprocessing as mp
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -98,24 +97,24 @@ def torch_threads(threads: int) -> Iterator[None]:
         torch.set_num_threads(saved)
 
 
-def play_all(evaluations: list[Evaluation], processes: int, threads: int) -> list[Played]:
-    """Play the evaluations, in their order, in `processes` processes of `threads` torch threads each.
+def play_all(evaluations: list[Evaluation], processes: int, threads: int) -> Iterator[Played]:
+    """Play the evaluations in `processes` processes of `threads` torch threads each, yielding results in their order.
 
     Args:
         evaluations: what to play; put the longest first, for the processes to end together.
         processes: processes at once; 1 plays them in this process.
         threads: torch threads per process.
 
-    Returns:
-        What each one measured, in the order given.
+    Yields:
+        What each one measured, in the order given, as soon as it and those before it are done.
+        Closing the iterator early (an error, Ctrl-C) stops the processes.
     """
     processes = min(processes, len(evaluations))
     if processes <= 1:
         with torch_threads(threads):
-            return [play(e) for e in evaluations]
+            for e in evaluations:
+                yield play(e)
+        return
     # spawn, not fork: a forked child would inherit torch's thread pool and PyBullet's client.
-    context = mp.get_context("spawn")
-    with ProcessPoolExecutor(
-        processes, mp_context=context, initializer=torch.set_num_threads, initargs=(threads,)
-    ) as pool:
-        return list(pool.map(play, evaluations))
+    with mp.get_context("spawn").Pool(processes, torch.set_num_threads, (threads,)) as pool:
+        yield from pool.imap(play, evaluations)  # leaving the block terminates the workers

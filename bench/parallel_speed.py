@@ -5,7 +5,7 @@
 
 Each mode is one call of `python -m bench.run --quick`, in a process of its own, with an empty
 cache in a temporary folder, so that every mode trains and evaluates every run. The first mode is
-the reference: for each other one it prints the wall time against the reference's, and whether
+the reference: for each mode it prints the wall time against the reference's, and whether
 its results.json holds the same numbers (the timing fields aside), its checkpoints the same
 weights and its shards the same bytes. The machine should be otherwise idle: the wall times are
 what is measured.
@@ -130,6 +130,8 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{shlex.join(flags):<20} {seconds:7.1f} {seconds / reference:6.2f}  {same!s:<12}  {not differences}")
             for line in differences[:5]:
                 print(f"    {line}")
+            if len(differences) > 5:
+                print(f"    ... and {len(differences) - 5} more")
 
 
 if __name__ == "__main__":

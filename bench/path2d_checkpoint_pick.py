@@ -6,7 +6,7 @@
 A run picks best.pth by its validation success over --val-episodes (50 by default) after each
 iteration. This scores each default run's models of iteration --first onwards over more
 validation episodes (the same seeds from VALIDATION_SEED on, extended), picks the best (ties go
-to the later iteration, then the smaller mean final error), and plays both picks on the test
+to the smaller mean final error, then the later iteration), and plays both picks on the test
 episodes, seeds 0..N-1. The runs come from the benchmark's cache (bench/cache.py), trained as
 bench.run trains them where it lacks them; the evaluations play in --jobs processes of one torch
 thread each (bench/evaluation.py).
@@ -64,8 +64,9 @@ class Config:
         self.jobs = self.jobs or usable_cores()
 
 
-def main() -> None:
-    cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
+def main(argv: list[str] | None = None) -> None:
+    """Parse the command line (sys.argv when None), train what the cache lacks, print both picks' test scores."""
+    cfg = parse_config(Config, __doc__.splitlines()[0], argv, prog=PROG)
     configs = [
         place(TASK.name, replace(Path2DConfig(), progress=False, seed=s), Path(cfg.work_dir)) for s in range(cfg.seeds)
     ]
@@ -81,27 +82,28 @@ def main() -> None:
     val_seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
     candidates = [(run, i) for run in runs for i in range(cfg.first, run.cfg.iterations + 1)]
     scored = play_all([on(run.models_dir / f"model_{i}.pth", val_seeds) for run, i in candidates], cfg.jobs, 1)
-    picks: dict[Path, tuple[tuple[int, float, int], int]] = {}  # models folder -> (rank, iteration) of the best
+    picks: dict[Path, tuple[int, float, int]] = {}  # models folder -> (successes, -error sum, iteration) of the best
     for (run, i), played in zip(candidates, scored, strict=True):
-        successes = sum(e.success for e in played.episodes)
-        rank = (successes, -sum(e.final_error for e in played.episodes), i)
-        picks[run.models_dir] = max(picks.get(run.models_dir, (rank, i)), (rank, i))
+        rank = (sum(e.success for e in played.episodes), -sum(e.final_error for e in played.episodes), i)
+        picks[run.models_dir] = max(picks.get(run.models_dir, rank), rank)
 
     def own_pick(run: Run) -> int:
         return json.loads((run.models_dir / MANIFEST_FILE).read_text())["best_iteration"]
 
-    tests = play_all(
-        [on(run.models_dir / "best.pth", range(cfg.test_episodes)) for run in runs]
-        + [on(run.models_dir / f"model_{picks[run.models_dir][1]}.pth", range(cfg.test_episodes)) for run in runs],
-        cfg.jobs,
-        1,
+    tests = list(
+        play_all(
+            [on(run.models_dir / "best.pth", range(cfg.test_episodes)) for run in runs]
+            + [on(run.models_dir / f"model_{picks[run.models_dir][2]}.pth", range(cfg.test_episodes)) for run in runs],
+            cfg.jobs,
+            1,
+        )
     )
     wins = [sum(e.success for e in t.episodes) for t in tests]
     n = cfg.test_episodes
     print(f"\n{n} test episodes per pick (seeds 0-{n - 1}); {cfg.val_episodes} validation episodes per model")
     print(f"{'seed':<5} {'own pick':>8} {'its test':>9}   {'finer pick':>10} {'its validation':>15} {'its test':>9}")
     for run, own, finer in zip(runs, wins[: len(runs)], wins[len(runs) :], strict=True):
-        (successes, _, _), iteration = picks[run.models_dir]
+        successes, _, iteration = picks[run.models_dir]
         print(
             f"{run.cfg.seed:<5} {own_pick(run):>8} {own:>5}/{n}   {iteration:>10} "
             f"{successes:>10}/{cfg.val_episodes} {finer:>5}/{n}"

@@ -37,7 +37,9 @@ signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load en
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
+import contextlib
 import functools
+import itertools
 import os
 import shlex
 import statistics
@@ -113,14 +115,13 @@ class Config:
     jobs: int = arg(
         0,
         "training runs, then evaluations, at once on this machine, each a process of --threads-per-run threads. "
-        "0: the usable "
-        f"cores (here {usable_cores()}) divided by --threads-per-run. Keep --jobs x --threads-per-run within the "
-        "cores (more only slows each run down) and --jobs x a run's memory within the machine's",
+        f"0: the usable cores (here {usable_cores()}) divided by --threads-per-run. Keep --jobs x --threads-per-run "
+        "within the cores (more only slows each run down) and --jobs x a run's memory within the machine's",
     )
     threads_per_run: int = arg(
         1,
-        "torch threads (and OMP_NUM_THREADS) of each training run and evaluation process: the weights and numbers "
-        "depend on this, not on --jobs",
+        "torch threads of each training run (and its OMP_NUM_THREADS) and of each evaluation process: the weights "
+        "and numbers depend on this, not on --jobs",
     )
     ray: str = arg(
         "",
@@ -158,11 +159,19 @@ class Config:
         )
         check_minimum(self, 0, "jobs")
         if self.ray and self.jobs:
-            raise ValueError("--jobs is for this machine; on Ray, the cluster's CPUs set how many runs train at once")
+            raise ValueError(
+                "--jobs is for this machine; on Ray, the cluster's CPUs set how many runs train at once, and "
+                "this machine's cores over --threads-per-run how many evaluations play at once"
+            )
         if not self.ray:
             self.jobs = self.jobs or max(1, usable_cores() // self.threads_per_run)
         if max(self.test_episodes, self.curve_episodes) > VALIDATION_SEED:
             raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
+
+    @property
+    def evaluation_processes(self) -> int:
+        """How many evaluations play at once on this machine: --jobs, or with --ray its cores over --threads-per-run."""
+        return self.jobs or max(1, usable_cores() // self.threads_per_run)
 
     @property
     def task_names(self) -> list[str]:
@@ -247,14 +256,13 @@ class TaskBench:
         self.runs = {method: [load(c) for c in configs] for method, configs in runs_plan.methods.items()}
         self.sweep_runs = {b: [load(c) for c in configs] for b, configs in runs_plan.sweep.items()}
         self.retrain = load(runs_plan.retrain)
-        # The sweep's b = 0.9 is DAgger blend's seed 0 on path2d: each run is tested once, by folder.
+        # The sweep's b of the task's default is DAgger blend's seed 0: each run is tested once, by folder.
         every = [*(r for rs in self.runs.values() for r in rs), *(r for rs in self.sweep_runs.values() for r in rs)]
         self.tested = {r.models_dir: r for r in every}
         self.on_curves = [(r, i) for m in CURVE_METHODS for r in self.runs[m] for i in self.curve_iterations(r)]
 
-    @property
     def evaluations(self) -> list[Evaluation]:
-        """Every evaluation that `measure` needs, in the order it takes them: the 200-episode tests first."""
+        """Every evaluation that `measure` needs, in the order it takes them: the --test-episodes tests first."""
         cfg = self.cfg
         return [
             self.evaluation(None, cfg.test_episodes),
@@ -311,6 +319,9 @@ class TaskBench:
             The task's part of results.json.
         """
         name, cfg, runs = self.spec.task.name, self.cfg, self.runs
+        wanted = len(self.tested) + len(self.on_curves) + 2
+        if len(played) != wanted:
+            raise ValueError(f"{name}: {len(played)} evaluations played, {wanted} needed")
         results = iter(played)
         expert = next(results)
         tests = {folder: next(results) for folder in self.tested}
@@ -433,22 +444,23 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
     plans = {name: plan(TASKS[name], cfg) for name in cfg.task_names}
     train_all([job for name, runs_plan in plans.items() for job in runs_plan.jobs(name)], runner(cfg))
     benches = {name: TaskBench(TASKS[name], cfg, runs_plan) for name, runs_plan in plans.items()}
-    # Every task's evaluations in one set of processes, started once (bench/evaluation.py).
-    wanted = {name: bench.evaluations for name, bench in benches.items()}
-    processes = max(1, cfg.jobs or usable_cores() // cfg.threads_per_run)
-    played = iter(play_all([e for es in wanted.values() for e in es], processes, cfg.threads_per_run))
-    for name, bench in benches.items():
-        task_played = [next(played) for _ in wanted[name]]
-        with torch_threads(cfg.threads_per_run):  # as in the evaluation processes, whatever --jobs is
-            measured = bench.measure(task_played, path.parent)
-        entry = {
-            "date": datetime.now().astimezone().isoformat(timespec="seconds"),
-            "command": command,
-            "machine": machine(),
-            "config": asdict(cfg),
-            **measured,
-        }
-        results = update_results(path, name, entry)
+    wanted = {name: bench.evaluations() for name, bench in benches.items()}
+    # Every task's evaluations in one set of processes, started once; each task is measured and
+    # written as soon as its own are done.
+    played = play_all([e for es in wanted.values() for e in es], cfg.evaluation_processes, cfg.threads_per_run)
+    with contextlib.closing(played):  # an error stops the evaluation processes
+        for name, bench in benches.items():
+            task_played = list(itertools.islice(played, len(wanted[name])))
+            with torch_threads(cfg.threads_per_run):  # as in the evaluation processes, whatever --jobs is
+                measured = bench.measure(task_played, path.parent)
+            entry = {
+                "date": datetime.now().astimezone().isoformat(timespec="seconds"),
+                "command": command,
+                "machine": machine(),
+                "config": asdict(cfg),
+                **measured,
+            }
+            results = update_results(path, name, entry)
     return results
 
 

@@ -44,7 +44,7 @@ from common.run_files import (
     RunLockedError,
 )
 from common.task import Expert, Task, TaskKwargs
-from common.train import train_policy, validation_mask
+from common.train import PATIENCE_CHECK_EVERY, train_policy, validation_mask
 
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
@@ -73,8 +73,8 @@ class DaggerConfig:
     train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
     train_patience: int = arg(
         0,
-        "stop an iteration's training early once the held-out loss, measured every 100 steps, has not fallen "
-        "for this many measurements (0: take every step)",
+        f"stop an iteration's training early once the held-out loss, measured every {PATIENCE_CHECK_EVERY} steps, "
+        "has not fallen for this many measurements (0: take every step; --train-steps is then a maximum)",
     )
     retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
     explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")

@@ -85,7 +85,9 @@ def train_policy(
         progress: show a progress bar (on a terminal only).
         shift: if > 0, each training image is translated by up to this many pixels (random_shift).
         patience: if > 0, the held-out loss is measured every PATIENCE_CHECK_EVERY steps, and training
-            stops once it has not fallen below its lowest for this many measurements in a row.
+            stops once it has not fallen below its lowest for this many measurements in a row. The
+            weights are those of the last step taken, not of the lowest loss: the optimizer's state,
+            kept for the next iteration, goes with them. No effect without a held-out split.
 
     Returns:
         {"train_loss": mean loss of the last quarter of steps, "val_loss": MSE on D's held-out split,

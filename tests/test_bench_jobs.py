@@ -97,8 +97,9 @@ def test_an_evaluation_measures_the_same_in_any_process_after_any_other():
         return evaluation.Evaluation("franka_pick", {"image_size": 32}, {}, "", seeds)
 
     alone = evaluation.play(franka((3, 4)))
-    before, after = evaluation.play_all([franka((0, 1, 2)), franka((3, 4))], processes=2, threads=1)
-    assert [e.seed for e in after.episodes] == [3, 4] and len(before.episodes) == 3
-    for ours, theirs in zip(after.episodes, alone.episodes, strict=True):
-        assert (ours.success, ours.final_error, ours.length) == (theirs.success, theirs.final_error, theirs.length)
-    assert after.mse == alone.mse and after.mse == 0.0  # the expert drives: its actions are its labels
+    for processes in (1, 2):  # after another evaluation in the same process, and in a process of its own
+        before, after = evaluation.play_all([franka((0, 1, 2)), franka((3, 4))], processes=processes, threads=1)
+        assert [e.seed for e in after.episodes] == [3, 4] and len(before.episodes) == 3
+        for ours, theirs in zip(after.episodes, alone.episodes, strict=True):
+            assert (ours.success, ours.final_error, ours.length) == (theirs.success, theirs.final_error, theirs.length)
+        assert after.mse == alone.mse and after.mse == 0.0  # the expert drives: its actions are its labels
