@@ -31,7 +31,6 @@ signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load en
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-import functools
 import json
 from dataclasses import dataclass, replace
 from typing import Any
@@ -39,8 +38,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from bench.cache import load, place
-from bench.jobs import Job, TrainingError, run_local, train_all, usable_cores
+from bench.jobs import TrainingError, train_seeds, usable_cores
 from bench.probes import Probe
 from bench.run import METHODS
 from bench.stats import wilson_interval
@@ -124,14 +122,8 @@ def pooled(successes: list[int], episodes: int) -> str:
 def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
     base = replace(FrankaConfig(), progress=False)
-    runs = {
-        method: [place(TASK.name, replace(base, seed=s, **changes), Path(cfg.work_dir)) for s in range(cfg.seeds)]
-        for method, changes in ((m, METHODS[m]) for m in cfg.method_names)
-    }
-    train_all(
-        [Job(TASK.name, method, c) for method, configs in runs.items() for c in configs],
-        functools.partial(run_local, parallel=cfg.jobs, threads=1),
-    )
+    settings = {m: replace(base, **METHODS[m]) for m in cfg.method_names}
+    runs = train_seeds(TASK.name, settings, cfg.seeds, Path(cfg.work_dir), cfg.jobs)
 
     torch.set_num_threads(1)
     seeds = range(cfg.test_episodes)
@@ -143,10 +135,10 @@ def main() -> None:
         print(f"FSM expert, {name}: {result['expert'][name]}/{cfg.test_episodes}")
     header = f"{'method':<12} {'test':<16} {'successes per seed':<24} {'pooled (Wilson 95%)':<28} MSE own / expert's"
     print(header)
-    for method, configs in runs.items():
+    for method, method_runs in runs.items():
         scores = {name: [] for name in pushes}
-        for run_cfg in configs:
-            policy = load_policy(load(run_cfg).models_dir / "best.pth", TASK)[0]
+        for run in method_runs:
+            policy = load_policy(run.models_dir / "best.pth", TASK)[0]
             for name, episodes in pushes.items():
                 scores[name].append(episodes.score(policy))
         result["methods"][method] = scores

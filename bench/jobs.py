@@ -18,6 +18,7 @@ leaves every run resumable; a worker that dies fails its run only, and a fresh o
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import select
@@ -27,7 +28,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from datetime import datetime
 from pathlib import Path
 from typing import NamedTuple, TextIO
@@ -217,6 +218,36 @@ def train_all(jobs: list[Job], runner: Runner) -> None:
     if failures:
         named = "; ".join(f"{f.job.title} ({f.reason}, log {f.job.log})" for f in failures)
         raise TrainingError(f"{len(failures)} of {len(todo)} training runs failed: {named}")
+
+
+def train_seeds(
+    task: str, settings: dict[str, DaggerConfig], seeds: int, work_dir: Path, parallel: int
+) -> dict[str, list[cache.Run]]:
+    """Training seeds 0..seeds-1 of each setting, from the cache, trained there first where it lacks them.
+
+    The runs train seed by seed, so that the settings of one seed train side by side under the
+    same load, in `parallel` processes of one torch thread each (`run_local`).
+
+    Args:
+        task: the task's name.
+        settings: label -> training config; its seed is replaced by each training seed.
+        seeds: how many training seeds.
+        work_dir: the cache (bench.cache.place).
+        parallel: training processes at once.
+
+    Returns:
+        label -> the complete runs, by seed.
+
+    Raises:
+        TrainingError: some runs failed; the others were trained.
+    """
+    configs = {
+        label: [cache.place(task, replace(cfg, seed=s), work_dir) for s in range(seeds)]
+        for label, cfg in settings.items()
+    }
+    jobs = [Job(task, label, configs[label][s]) for s in range(seeds) for label in configs]
+    train_all(jobs, functools.partial(run_local, parallel=parallel, threads=1))
+    return {label: [cache.load(c) for c in cs] for label, cs in configs.items()}
 
 
 def _last_line(text: str) -> str:

@@ -22,13 +22,12 @@ signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load en
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-import functools
 import json
 from dataclasses import dataclass, replace
 
-from bench.cache import Run, load, place
+from bench.cache import Run
 from bench.evaluation import Evaluation, play_all
-from bench.jobs import Job, TrainingError, run_local, train_all, usable_cores
+from bench.jobs import TrainingError, train_seeds, usable_cores
 from bench.stats import wilson_interval
 from common.checkpoint import CheckpointError
 from common.cli import arg, check_minimum, guarded, parse_config
@@ -67,13 +66,8 @@ class Config:
 def main(argv: list[str] | None = None) -> None:
     """Parse the command line (sys.argv when None), train what the cache lacks, print both picks' test scores."""
     cfg = parse_config(Config, __doc__.splitlines()[0], argv, prog=PROG)
-    configs = [
-        place(TASK.name, replace(Path2DConfig(), progress=False, seed=s), Path(cfg.work_dir)) for s in range(cfg.seeds)
-    ]
-    train_all(
-        [Job(TASK.name, "default", c) for c in configs], functools.partial(run_local, parallel=cfg.jobs, threads=1)
-    )
-    runs = [load(c) for c in configs]
+    default = replace(Path2DConfig(), progress=False)
+    runs = train_seeds(TASK.name, {"default": default}, cfg.seeds, Path(cfg.work_dir), cfg.jobs)["default"]
     env, expert = Path2DConfig().task_kwargs()[:2]
 
     def on(model: Path, seeds: range) -> Evaluation:

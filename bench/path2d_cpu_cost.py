@@ -25,15 +25,14 @@ signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load en
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-import functools
 import shlex
 import statistics
 from dataclasses import asdict, dataclass, replace
 
 import torch
 
-from bench.cache import load, place, settings_key
-from bench.jobs import Job, TrainingError, run_local, train_all, usable_cores
+from bench.cache import settings_key
+from bench.jobs import TrainingError, train_seeds, usable_cores
 from bench.stats import wilson_interval
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
@@ -78,22 +77,15 @@ class Config:
 
 def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
-    runs = {
-        name: [place(TASK.name, replace(base, seed=s), Path(cfg.work_dir)) for s in range(cfg.seeds)]
-        for name, base in cfg.training().items()
-    }
-    # Seed by seed, so that both settings of a seed train side by side under the same load.
-    jobs = [Job(TASK.name, name, runs[name][s]) for s in range(cfg.seeds) for name in runs]
-    train_all(jobs, functools.partial(run_local, parallel=cfg.jobs, threads=1))
+    runs = train_seeds(TASK.name, cfg.training(), cfg.seeds, Path(cfg.work_dir), cfg.jobs)
 
     torch.set_num_threads(1)
     device = torch.device("cpu")
     print(f"\n{cfg.test_episodes} test episodes per run (seeds 0-{cfg.test_episodes - 1}); one torch thread per run")
     print(f"{'training':<34} {'CPU s per seed':<24} {'mean':>6} {'successes per seed':<22} {'pooled':>8}  Wilson 95%")
-    for name, configs in runs.items():
+    for name, setting_runs in runs.items():
         cpu, wins = [], []
-        for run_cfg in configs:
-            run = load(run_cfg)
+        for run in setting_runs:
             if any("cpu_seconds" not in row for row in run.rows):
                 raise ValueError(f"{run.models_dir}: trained before CPU seconds were recorded; delete {run.name}")
             cpu.append(sum(row["cpu_seconds"] for row in run.rows))

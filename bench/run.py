@@ -164,7 +164,7 @@ class Config:
                 "this machine's cores over --threads-per-run how many evaluations play at once"
             )
         if not self.ray:
-            self.jobs = self.jobs or max(1, usable_cores() // self.threads_per_run)
+            self.jobs = self.jobs or self.evaluation_processes
         if max(self.test_episodes, self.curve_episodes) > VALIDATION_SEED:
             raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
 
@@ -251,6 +251,7 @@ class TaskBench:
     def __init__(self, spec: TaskSpec, cfg: Config, runs_plan: RunPlan) -> None:
         self.spec, self.cfg = spec, cfg
         self.base = base_config(spec, cfg)
+        self.kwargs = self.base.task_kwargs()
         self.device = resolve_device(cfg.device)
         self.work_dir = Path(cfg.work_dir)
         self.runs = {method: [load(c) for c in configs] for method, configs in runs_plan.methods.items()}
@@ -273,11 +274,10 @@ class TaskBench:
 
     def evaluation(self, model: Path | None, episodes: int, keep_states: bool = False) -> Evaluation:
         """A checkpoint (the expert when None) on seeds 0..episodes-1."""
-        kwargs = self.base.task_kwargs()
         return Evaluation(
             self.spec.task.name,
-            kwargs.env,
-            kwargs.expert,
+            self.kwargs.env,
+            self.kwargs.expert,
             str(model or ""),
             tuple(range(episodes)),
             keep_states,
@@ -319,9 +319,8 @@ class TaskBench:
             The task's part of results.json.
         """
         name, cfg, runs = self.spec.task.name, self.cfg, self.runs
-        wanted = len(self.tested) + len(self.on_curves) + 2
-        if len(played) != wanted:
-            raise ValueError(f"{name}: {len(played)} evaluations played, {wanted} needed")
+        if len(played) != len(self.evaluations()):
+            raise ValueError(f"{name}: {len(played)} evaluations played, {len(self.evaluations())} needed")
         results = iter(played)
         expert = next(results)
         tests = {folder: next(results) for folder in self.tested}
