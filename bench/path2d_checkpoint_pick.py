@@ -7,9 +7,11 @@ A run picks best.pth by its validation success over --val-episodes (50 by defaul
 iteration. This scores each default run's models of iteration --first onwards over more
 validation episodes (the same seeds from VALIDATION_SEED on, extended), picks the best (ties go
 to the smaller mean final error, then the later iteration), and plays both picks on the test
-episodes, seeds 0..N-1. The runs come from the benchmark's cache (bench/cache.py), trained as
-bench.run trains them where it lacks them; the evaluations play in --jobs processes of one torch
-thread each (bench/evaluation.py).
+episodes, seeds 0..N-1. Last, the pick across seeds: the best of all the seeds' models by the
+same rule (ties then go to the smaller seed), which is the run a user would keep after training
+--seeds seeds; no test episode plays a part in any pick. The runs come from the benchmark's
+cache (bench/cache.py), trained as bench.run trains them where it lacks them; the evaluations
+play in --jobs processes of one torch thread each (bench/evaluation.py).
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ def main(argv: list[str] | None = None) -> None:
     for (run, i), played in zip(candidates, scored, strict=True):
         rank = (sum(e.success for e in played.episodes), -sum(e.final_error for e in played.episodes), i)
         picks[run.models_dir] = max(picks.get(run.models_dir, rank), rank)
+    across = max(runs, key=lambda run: (*picks[run.models_dir][:2], -run.cfg.seed))
 
     def own_pick(run: Run) -> int:
         return json.loads((run.models_dir / MANIFEST_FILE).read_text())["best_iteration"]
@@ -105,6 +108,14 @@ def main(argv: list[str] | None = None) -> None:
     for name, k in (("own pick", sum(wins[: len(runs)])), ("finer pick", sum(wins[len(runs) :]))):
         low, high = wilson_interval(k, n * len(runs))
         print(f"{name:<11} {k}/{n * len(runs)}  Wilson 95% [{low:.3f}, {high:.3f}]")
+    successes, _, iteration = picks[across.models_dir]
+    k = wins[len(runs) + runs.index(across)]
+    low, high = wilson_interval(k, n)
+    print(
+        f"pick across the {len(runs)} seeds: seed {across.cfg.seed}, iteration {iteration} "
+        f"({successes}/{cfg.val_episodes} on validation), {across.models_dir / f'model_{iteration}.pth'}\n"
+        f"its test: {k}/{n}  Wilson 95% [{low:.3f}, {high:.3f}]"
+    )
 
 
 if __name__ == "__main__":

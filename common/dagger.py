@@ -44,7 +44,7 @@ from common.run_files import (
     RunLockedError,
 )
 from common.task import Expert, Task, TaskKwargs
-from common.train import PATIENCE_CHECK_EVERY, train_policy, validation_mask
+from common.train import PATIENCE_CHECK_EVERY, PRECISIONS, train_policy, trainable, validation_mask
 
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
@@ -82,6 +82,12 @@ class DaggerConfig:
         0, "collection restarts an episode after this many steps (0: only when it ends), so T steps hold more starts"
     )
     batch_size: int = arg(64, "minibatch size")
+    precision: str = arg(
+        "fp32",
+        "fp32, or bf16: training passes in bfloat16 autocast, channels-last, fused Adam (fast where the CPU "
+        "has bfloat16 instructions, slower where it has not; see common/train.py)",
+        choices=PRECISIONS,
+    )
     augment_shift: int = arg(0, "translate each training image by up to this many pixels (0: off)")
     val_episodes: int = arg(50, "validation episodes scored after every iteration")
     image_size: int = arg(64, "side of the square observation image, pixels")
@@ -264,8 +270,8 @@ def _iterate(
     # denormal activations early in training slow CPU kernels several-fold.
     torch.set_flush_denormal(True)
     schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
-    policy = task.make_policy(**kwargs.policy).to(device)
-    optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
+    policy = task.make_policy(**kwargs.policy)
+    optimizer = trainable(policy, device, cfg.lr, cfg.precision)
     space = env.action_space
     dataset = AggregatedDataset(
         files.data_dir, task.name, env.observation_space.shape, space.shape[0], files.run_id, (space.low, space.high)
@@ -297,8 +303,8 @@ def _iterate(
             shard_digest = dataset.aggregate(i, images, labels)
         with _phase(i, "train", seconds):
             if cfg.retrain_epochs > 0:
-                policy = task.make_policy(**kwargs.policy).to(device)
-                optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
+                policy = task.make_policy(**kwargs.policy)
+                optimizer = trainable(policy, device, cfg.lr, cfg.precision)
             fit = train_policy(
                 policy,
                 optimizer,
@@ -310,6 +316,7 @@ def _iterate(
                 progress=cfg.progress,
                 shift=cfg.augment_shift,
                 patience=cfg.train_patience,
+                precision=cfg.precision,
             )
         with _phase(i, "evaluate", seconds):
             act = policy_actor(policy, device)

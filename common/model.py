@@ -42,14 +42,15 @@ class ImagePolicy(nn.Module):
         for i, ch in enumerate(channels):
             kernel = 5 if i == 0 else 3
             layers.append(nn.Conv2d(prev, ch, kernel, stride=2, padding=kernel // 2, bias=not batch_norm))
-            layers += [nn.BatchNorm2d(ch), nn.ReLU()] if batch_norm else [nn.ReLU()]
+            # In place: the same values and gradients, one activation-sized copy less per layer.
+            layers += [nn.BatchNorm2d(ch), nn.ReLU(inplace=True)] if batch_norm else [nn.ReLU(inplace=True)]
             prev = ch
         self.features = nn.Sequential(*layers, nn.Flatten())
         with torch.no_grad():
             self.features.eval()  # a probe in train mode would move the batch norm statistics
             flat = self.features(torch.zeros(1, in_channels + 2, image_size, image_size)).shape[1]
             self.features.train()
-        self.head = nn.Sequential(nn.Linear(flat, hidden), nn.ReLU(), nn.Linear(hidden, action_dim))
+        self.head = nn.Sequential(nn.Linear(flat, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, action_dim))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x = images.float() / 255.0
@@ -99,11 +100,13 @@ class FieldPolicy(nn.Module):
             layers += [
                 nn.Conv2d(c_in, c_out, kernel, stride, pad, dilation, bias=False),
                 nn.BatchNorm2d(c_out),
-                nn.ReLU(),
+                nn.ReLU(inplace=True),
             ]
         self.trunk = nn.Sequential(*layers)
         self.locate = nn.Conv2d(channels, 2, 1)  # logits of the target's and the agent's softmax
-        self.field = nn.Sequential(nn.Conv2d(channels + 2, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, action_dim, 1))
+        self.field = nn.Sequential(
+            nn.Conv2d(channels + 2, hidden, 1), nn.ReLU(inplace=True), nn.Conv2d(hidden, action_dim, 1)
+        )
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """uint8 images (B, C, H, W) to actions (B, action_dim)."""

@@ -48,7 +48,7 @@ PATH_SETTINGS = ("models_dir", "data_dir")
 # Settings added after runs had been saved, each with the value that behaves as the code did
 # before it. At that value a setting is left out of a run's identity, so that the runs saved
 # before it keep theirs (and the benchmark's cache its keys).
-ADDED_SETTINGS = {"collect_horizon": 0, "train_patience": 0}
+ADDED_SETTINGS = {"collect_horizon": 0, "train_patience": 0, "precision": "fp32"}
 
 
 class ResumeError(ValueError):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -13,6 +14,12 @@ from common.dataset import AggregatedDataset
 
 VALIDATION_EVERY = 10  # sample k of D is held out for validation when k % 10 == 0
 PATIENCE_CHECK_EVERY = 100  # with a patience, steps between measurements of the held-out loss
+# fp32: every training pass in float32, the reference. bf16: the forward and backward passes of
+# training in bfloat16 autocast (weights, Adam's state and the loss stay float32), the policy and
+# its inputs channels-last and Adam fused, the layout and the optimizer that suit those kernels.
+# Fast on CPUs with bfloat16 instructions (AVX512-BF16, AMX) and on recent GPUs; its weights
+# differ from fp32's in rounding, so its runs are other runs. Acting and validation stay float32.
+PRECISIONS = ("fp32", "bf16")
 
 
 def validation_mask(n: int) -> np.ndarray:
@@ -34,6 +41,15 @@ def mse(
             pred = model(torch.from_numpy(images).to(device))
             total += float(((pred - torch.from_numpy(actions).to(device)) ** 2).sum())
     return total / (len(indices) * dataset.action_dim)
+
+
+def trainable(policy: nn.Module, device: torch.device, lr: float, precision: str) -> torch.optim.Adam:
+    """Move `policy` to `device` (channels-last for bf16, see PRECISIONS) and return its Adam optimizer."""
+    policy.to(device)
+    if precision == "bf16":
+        policy.to(memory_format=torch.channels_last)
+        return torch.optim.Adam(policy.parameters(), lr=lr, fused=True)
+    return torch.optim.Adam(policy.parameters(), lr=lr)
 
 
 def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
@@ -71,6 +87,7 @@ def train_policy(
     progress: bool = True,
     shift: int = 0,
     patience: int = 0,
+    precision: str = "fp32",
 ) -> dict[str, float]:
     """Take `steps` Adam steps on random minibatches of D's training split, or fewer with a patience.
 
@@ -88,6 +105,7 @@ def train_policy(
             stops once it has not fallen below its lowest for this many measurements in a row. The
             weights are those of the last step taken, not of the lowest loss: the optimizer's state,
             kept for the next iteration, goes with them. No effect without a held-out split.
+        precision: "fp32" or "bf16" (PRECISIONS); a bf16 policy comes from `trainable`.
 
     Returns:
         {"train_loss": mean loss of the last quarter of steps, "val_loss": MSE on D's held-out split,
@@ -97,6 +115,9 @@ def train_policy(
     train_idx, val_idx = np.flatnonzero(~held_out), np.flatnonzero(held_out)
     if len(train_idx) == 0:
         raise ValueError("the dataset has no training samples")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    bf16 = precision == "bf16"
     model.train()
     running = []
     lowest, stale = math.inf, 0
@@ -106,7 +127,10 @@ def train_policy(
         x = torch.from_numpy(images)
         if shift > 0:
             x = random_shift(x, shift, generator)
-        loss = nn.functional.mse_loss(model(x.to(device)), torch.from_numpy(actions).to(device))
+        x = x.to(device, memory_format=torch.channels_last) if bf16 else x.to(device)
+        with torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext():
+            pred = model(x)
+        loss = nn.functional.mse_loss(pred.float(), torch.from_numpy(actions).to(device))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

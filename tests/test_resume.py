@@ -47,10 +47,10 @@ def _run_to_end(run_dir, *extra):
     return out
 
 
-def _kill_at(run_dir, marker):
+def _kill_at(run_dir, marker, *extra):
     """Start a run and SIGKILL it as soon as it logs `marker`."""
     proc = subprocess.Popen(
-        _command(run_dir, "--verbose"),
+        _command(run_dir, "--verbose", *extra),
         cwd=ROOT,
         env=_env(),
         stderr=subprocess.PIPE,
@@ -92,13 +92,28 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted,
     assert done >= iteration - 1  # at most the iteration in progress is lost
     out = _run_to_end(tmp_path, "--resume")
     assert f"resuming after iteration {done}" in out.stdout
+    _assert_same_run(tmp_path, uninterrupted)
+
+
+def test_a_killed_bf16_run_resumes_to_the_uninterrupted_result(tmp_path):
+    # bf16 keeps its policy channels-last and Adam fused: a restored optimizer must fit them.
+    uninterrupted, killed = tmp_path / "uninterrupted", tmp_path / "killed"
+    _run_to_end(uninterrupted, "--precision", "bf16")
+    _kill_at(killed, "iteration 3: train", "--precision", "bf16")
+    assert _every_file_loads(killed) == 2
+    _run_to_end(killed, "--precision", "bf16", "--resume")
+    _assert_same_run(killed, uninterrupted)
+
+
+def _assert_same_run(run_dir, reference_dir):
+    """Byte-identical shards and equal final weights, every iteration complete."""
     for i in range(1, ITERATIONS + 1):
         name = f"iter_{i:03d}.pkl"
-        assert (tmp_path / "data" / name).read_bytes() == (uninterrupted / "data" / name).read_bytes(), name
-    final = load_checkpoint(tmp_path / "models" / f"model_{ITERATIONS}.pth", "path2d")["state_dict"]
-    reference = load_checkpoint(uninterrupted / "models" / f"model_{ITERATIONS}.pth", "path2d")["state_dict"]
+        assert (run_dir / "data" / name).read_bytes() == (reference_dir / "data" / name).read_bytes(), name
+    final = load_checkpoint(run_dir / "models" / f"model_{ITERATIONS}.pth", "path2d")["state_dict"]
+    reference = load_checkpoint(reference_dir / "models" / f"model_{ITERATIONS}.pth", "path2d")["state_dict"]
     assert all((final[k] == reference[k]).all() for k in reference)
-    assert json.loads((tmp_path / "models" / "run.json").read_text())["completed_iterations"] == ITERATIONS
+    assert json.loads((run_dir / "models" / "run.json").read_text())["completed_iterations"] == ITERATIONS
 
 
 def test_resume_with_contradicting_settings_names_the_field(tmp_path, uninterrupted):

@@ -1,9 +1,10 @@
 import numpy as np
+import pytest
 import torch
 
 from common.dataset import AggregatedDataset
 from common.model import ImagePolicy
-from common.train import PATIENCE_CHECK_EVERY, random_shift, train_policy
+from common.train import PATIENCE_CHECK_EVERY, random_shift, train_policy, trainable
 
 
 def test_random_shift_translates_each_image_by_at_most_pad_pixels_with_edges_repeated():
@@ -53,3 +54,47 @@ def test_with_a_patience_training_stops_once_the_held_out_loss_stops_falling(tmp
     assert _fit(tmp_path, 0, 1e-2)["steps"] == 2000
     stopped = _fit(tmp_path, 2, 1e-2)["steps"]
     assert stopped < 2000 and stopped % PATIENCE_CHECK_EVERY == 0 and stopped >= 2 * PATIENCE_CHECK_EVERY
+
+
+def _fit_brightness(tmp_path, precision, steps=300):
+    """Train on labels that the images predict (their brightness); returns the held-out loss before and after."""
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 256, (300, 1, 16, 16), dtype=np.uint8)
+    images[: len(images) // 2] //= 4  # half dark, half bright
+    labels = np.stack([images.mean(axis=(1, 2, 3)) / 128 - 1, np.zeros(len(images))], axis=1).astype(np.float32)
+    dataset = AggregatedDataset(tmp_path / precision, "path2d", (1, 16, 16), 2)
+    dataset.aggregate(1, images, labels)
+    torch.manual_seed(0)
+    model = ImagePolicy(1, 16, 2)
+    optimizer = trainable(model, torch.device("cpu"), 1e-3, precision)
+    fit = train_policy(
+        model,
+        optimizer,
+        dataset,
+        steps=steps,
+        batch_size=32,
+        generator=torch.Generator().manual_seed(0),
+        device=torch.device("cpu"),
+        progress=False,
+        precision=precision,
+    )
+    return fit["val_loss"], model, optimizer, labels[::10].var(axis=0).mean()
+
+
+def test_bf16_training_fits_as_well_as_fp32_repeats_exactly_and_is_a_different_run(tmp_path):
+    fp32_loss, fp32_model, fp32_optimizer, label_variance = _fit_brightness(tmp_path, "fp32")
+    bf16_loss, bf16_model, bf16_optimizer, _ = _fit_brightness(tmp_path, "bf16")
+    assert fp32_loss < 0.2 * label_variance and bf16_loss < 0.2 * label_variance
+    assert bf16_loss < 2 * fp32_loss
+    assert bf16_model.features[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert bf16_optimizer.defaults["fused"] and not fp32_optimizer.defaults["fused"]
+    again = _fit_brightness(tmp_path / "again", "bf16")[1]
+    assert all(
+        torch.equal(a, b) for a, b in zip(bf16_model.state_dict().values(), again.state_dict().values(), strict=True)
+    )
+    assert not torch.equal(bf16_model.features[0].weight, fp32_model.features[0].weight)
+
+
+def test_an_unknown_precision_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="precision must be one of"):
+        _fit_brightness(tmp_path, "fp16", steps=1)
