@@ -3,8 +3,10 @@
     python -m bench.franka_push                        # BC and DAgger, 3 training seeds each, a 10 cm push
     python -m bench.franka_push --push 0.05 --seeds 1 --test-episodes 50
     python -m bench.franka_push --methods bc --json bc.json   # one method: a process per method uses more cores
+    python -m bench.franka_push --training "--success placed" --push 0   # placed, not near; no push
 
-Both methods are franka_pick.dagger_franka's default command; behaviour cloning (BC) has beta = 1
+Both methods are franka_pick.dagger_franka's default command, with --training's flags on top
+(its env settings, such as --success, hold for the test episodes too); behaviour cloning (BC) has beta = 1
 in every iteration, so the expert drives all the collection, with the same iterations, steps and
 expert labels, as bench.run trains it. Each training seed of each is a run in the benchmark's
 cache (bench/cache.py, shared with bench.run), trained by --jobs processes of one torch thread.
@@ -13,7 +15,7 @@ Training is never pushed.
 Each run's best.pth then plays the test episodes (seeds 0..N-1) twice: unpushed, and pushed
 (FrankaPickEnv(push=P): the end effector moves P metres at a step and in a horizontal direction
 drawn from the episode's seed, whatever the policy commands), so every policy meets the same
-pushes. The expert plays them too.
+pushes; --push 0 plays them unpushed only. The expert plays them too.
 
 Drift: the mean squared error of the policy's actions against the expert's labels, on the states
 the policy visits itself ("own") and on those the expert visits in the same episodes ("expert's").
@@ -38,7 +40,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from bench.jobs import TrainingError, train_seeds, usable_cores
+from bench.jobs import TrainingError, changed_settings, train_seeds, usable_cores
 from bench.probes import Probe
 from bench.run import METHODS
 from bench.stats import wilson_interval
@@ -59,7 +61,8 @@ PROG = "python -m bench.franka_push"
 class Config:
     """BC against DAgger on the Franka, with and without a push at test time."""
 
-    push: float = arg(0.1, "how far the end effector is pushed once per test episode, metres")
+    push: float = arg(0.1, "how far the end effector is pushed once per test episode, metres (0: no pushed test)")
+    training: str = arg("", 'training flags of both methods, on top of the default command, e.g. "--success placed"')
     methods: str = arg("bc,dagger_blend", f"comma-separated methods to compare, of {', '.join(METHODS)}")
     seeds: int = arg(3, "training seeds 0..S-1 per method")
     test_episodes: int = arg(200, "test episodes per policy and push, seeds 0..N-1")
@@ -70,8 +73,8 @@ class Config:
     def __post_init__(self) -> None:
         check_minimum(self, 1, "seeds", "test_episodes")
         check_minimum(self, 0, "jobs")
-        if not 0 < self.push <= PUSH_STEPS * MAX_EE_STEP:
-            raise ValueError(f"--push must be in (0, {PUSH_STEPS * MAX_EE_STEP:g}] metres, got {self.push}")
+        if not 0 <= self.push <= PUSH_STEPS * MAX_EE_STEP:
+            raise ValueError(f"--push must be in [0, {PUSH_STEPS * MAX_EE_STEP:g}] metres, got {self.push}")
         if self.test_episodes > VALIDATION_SEED:
             raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
         self.jobs = self.jobs or usable_cores()
@@ -88,10 +91,12 @@ class Config:
 class PushTest:
     """The test episodes at one push: each policy's, and the expert's states to score it on."""
 
-    def __init__(self, push: float, seeds: range) -> None:
-        self.env = TASK.make_env(**{**FrankaConfig().task_kwargs().env, "push": push})
+    def __init__(self, training: FrankaConfig, push: float, seeds: range) -> None:
+        kwargs = training.task_kwargs()
+        self.env = TASK.make_env(**{**kwargs.env, "push": push})
         self.seeds = seeds
-        self.labeller = TASK.make_expert(self.env)  # the FSM reads its phase off each state, so one serves all
+        # The FSM reads its phase off each state, so one serves all.
+        self.labeller = TASK.make_expert(self.env, **kwargs.expert)
         probe = Probe(expert_actor(self.labeller), self.labeller, keep_states=True)
         self.expert = evaluate(self.env, TASK, probe, seeds)
         self.expert_images, self.expert_labels = np.stack(probe.images), np.stack(probe.labels)
@@ -121,14 +126,22 @@ def pooled(successes: list[int], episodes: int) -> str:
 
 def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
-    base = replace(FrankaConfig(), progress=False)
+    base = replace(FrankaConfig(), progress=False, **changed_settings(FrankaConfig, cfg.training, "--training", PROG))
     settings = {m: replace(base, **METHODS[m]) for m in cfg.method_names}
     runs = train_seeds(TASK.name, settings, cfg.seeds, Path(cfg.work_dir), cfg.jobs)
 
     torch.set_num_threads(1)
     seeds = range(cfg.test_episodes)
-    pushes = {"unpushed": PushTest(0.0, seeds), f"pushed {cfg.push:g} m": PushTest(cfg.push, seeds)}
-    result: dict[str, Any] = {"push": cfg.push, "test_episodes": cfg.test_episodes, "expert": {}, "methods": {}}
+    pushes = {"unpushed": PushTest(base, 0.0, seeds)}
+    if cfg.push:
+        pushes[f"pushed {cfg.push:g} m"] = PushTest(base, cfg.push, seeds)
+    result: dict[str, Any] = {
+        "push": cfg.push,
+        "training": cfg.training,
+        "test_episodes": cfg.test_episodes,
+        "expert": {},
+        "methods": {},
+    }
     print(f"\n{cfg.test_episodes} test episodes per policy (seeds 0-{cfg.test_episodes - 1}), one torch thread")
     for name, episodes in pushes.items():
         result["expert"][name] = sum(e.success for e in episodes.expert)

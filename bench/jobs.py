@@ -22,6 +22,7 @@ import functools
 import json
 import os
 import select
+import shlex
 import shutil
 import subprocess
 import sys
@@ -31,12 +32,13 @@ from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, replace
 from datetime import datetime
 from pathlib import Path
-from typing import NamedTuple, TextIO
+from typing import Any, NamedTuple, TextIO
 
 import torch
 
 from bench import cache
 from bench.tasks import TASKS
+from common.cli import parse_config
 from common.dagger import DaggerConfig
 
 ROOT = Path(__file__).resolve().parents[1]  # the repository root, which a run's process imports the project from
@@ -218,6 +220,26 @@ def train_all(jobs: list[Job], runner: Runner) -> None:
     if failures:
         named = "; ".join(f"{f.job.title} ({f.reason}, log {f.job.log})" for f in failures)
         raise TrainingError(f"{len(failures)} of {len(todo)} training runs failed: {named}")
+
+
+def changed_settings(config: type[DaggerConfig], flags: str, option: str, prog: str) -> dict[str, Any]:
+    """The settings that training flags change from `config`'s defaults, e.g. {"lr": 1e-3} for "--lr 1e-3".
+
+    Args:
+        config: the task's training config.
+        flags: the flags, as one string.
+        option: the benchmark's option that gave them, named in errors.
+        prog: the benchmark's name.
+
+    Raises:
+        ValueError: they set the seed, which a benchmark sets itself. Bad flags end the program with
+            one line, as the training script would.
+    """
+    changed = parse_config(config, option, shlex.split(flags), prog=f"{prog} {option}")
+    changes = {k: v for k, v in asdict(changed).items() if v != getattr(config(), k)}
+    if "seed" in changes:
+        raise ValueError(f"{option} is for training settings; --seeds sets the seeds")
+    return changes
 
 
 def train_seeds(

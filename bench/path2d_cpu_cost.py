@@ -25,14 +25,13 @@ signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load en
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
-import shlex
 import statistics
 from dataclasses import asdict, dataclass, replace
 
 import torch
 
 from bench.cache import settings_key
-from bench.jobs import TrainingError, train_seeds, usable_cores
+from bench.jobs import TrainingError, changed_settings, train_seeds, usable_cores
 from bench.stats import wilson_interval
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
@@ -65,11 +64,7 @@ class Config:
     def training(self) -> dict[str, Path2DConfig]:
         """The two training configs, by name: the default, and the default with --cheaper's flags."""
         default = replace(Path2DConfig(), progress=False)
-        changed = parse_config(Path2DConfig, "--cheaper", shlex.split(self.cheaper), prog=f"{PROG} --cheaper")
-        changes = {k: v for k, v in asdict(changed).items() if v != getattr(Path2DConfig(), k)}
-        if "seed" in changes:
-            raise ValueError("--cheaper is for training settings; --seeds sets the seeds")
-        cheaper = replace(default, **changes)
+        cheaper = replace(default, **changed_settings(Path2DConfig, self.cheaper, "--cheaper", PROG))
         if settings_key(asdict(cheaper)) == settings_key(asdict(default)):
             raise ValueError("--cheaper changes no setting that the data or the weights depend on")
         return {"default": default, self.cheaper: cheaper}

@@ -5,13 +5,15 @@ import pytest
 import torch
 
 from bench.franka_push import Config, PushTest
+from bench.jobs import changed_settings
+from franka_pick.dagger_franka import Config as FrankaConfig
 from franka_pick.task import TASK
 
 
 @pytest.mark.slow  # plays Franka episodes
 def test_pushed_episodes_are_the_same_for_every_policy_and_scored_on_both_state_sets():
     seeds = range(1)
-    pushed, again = PushTest(0.1, seeds), PushTest(0.1, seeds)
+    pushed, again = PushTest(FrankaConfig(), 0.1, seeds), PushTest(FrankaConfig(), 0.1, seeds)
     assert [e.length for e in pushed.expert] == [e.length for e in again.expert]
     np.testing.assert_array_equal(pushed.expert_images, again.expert_images)
     torch.manual_seed(0)
@@ -19,7 +21,7 @@ def test_pushed_episodes_are_the_same_for_every_policy_and_scored_on_both_state_
     first, second = pushed.score(policy), again.score(policy)
     assert first == second and 0 <= first["successes"] <= 1
     assert first["mse_own_states"] > 0 and first["mse_expert_states"] > 0
-    unpushed = PushTest(0.0, seeds)
+    unpushed = PushTest(FrankaConfig(), 0.0, seeds)
     assert not np.array_equal(unpushed.expert_images[-1], pushed.expert_images[-1])
     for test in (pushed, again, unpushed):
         test.env.close()
@@ -31,3 +33,15 @@ def test_config_refuses_a_push_the_arm_cannot_make_and_unknown_methods():
     with pytest.raises(ValueError, match="--methods"):
         Config(methods="bc,dagger")
     assert Config().method_names == ["bc", "dagger_blend"]
+
+
+def test_training_flags_change_both_methods_and_the_test_env_but_not_the_seed():
+    changes = changed_settings(FrankaConfig, "--success placed --precision bf16", "--training", "prog")
+    assert changes == {"success": "placed", "precision": "bf16"}
+    test = PushTest(FrankaConfig(**changes), 0.0, range(1))
+    assert test.env.unwrapped.success == "placed"
+    test.env.close()
+    with pytest.raises(ValueError, match="--seeds sets the seeds"):
+        changed_settings(FrankaConfig, "--seed 3", "--training", "prog")
+    with pytest.raises(SystemExit):
+        changed_settings(FrankaConfig, "--success nowhere", "--training", "prog")
