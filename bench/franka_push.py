@@ -6,7 +6,8 @@
     python -m bench.franka_push --training "--success placed" --push 0   # placed, not near; no push
 
 Both methods are franka_pick.dagger_franka's default command, with --training's flags on top
-(its env settings, such as --success, hold for the test episodes too); behaviour cloning (BC) has beta = 1
+(its env settings, such as --success, hold for the test episodes too; the settings that define a
+method, such as --mixing, are refused); behaviour cloning (BC) has beta = 1
 in every iteration, so the expert drives all the collection, with the same iterations, steps and
 expert labels, as bench.run trains it. Each training seed of each is a run in the benchmark's
 cache (bench/cache.py, shared with bench.run), trained by --jobs processes of one torch thread.
@@ -126,7 +127,12 @@ def pooled(successes: list[int], episodes: int) -> str:
 
 def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
-    base = replace(FrankaConfig(), progress=False, **changed_settings(FrankaConfig, cfg.training, "--training", PROG))
+    changes = changed_settings(FrankaConfig, cfg.training, "--training", PROG)
+    for method in cfg.method_names:
+        clash = sorted(set(changes) & set(METHODS[method]))
+        if clash:
+            raise ValueError(f"--training sets {', '.join(clash)}, which the method {method} sets")
+    base = replace(replace(FrankaConfig(), **changes), progress=False)
     settings = {m: replace(base, **METHODS[m]) for m in cfg.method_names}
     runs = train_seeds(TASK.name, settings, cfg.seeds, Path(cfg.work_dir), cfg.jobs)
 

@@ -236,7 +236,8 @@ def changed_settings(config: type[DaggerConfig], flags: str, option: str, prog: 
             one line, as the training script would.
     """
     changed = parse_config(config, option, shlex.split(flags), prog=f"{prog} {option}")
-    changes = {k: v for k, v in asdict(changed).items() if v != getattr(config(), k)}
+    defaults = asdict(config())
+    changes = {k: v for k, v in asdict(changed).items() if v != defaults[k]}
     if "seed" in changes:
         raise ValueError(f"{option} is for training settings; --seeds sets the seeds")
     return changes

@@ -5,11 +5,13 @@
 
 bf16 (common/train.py) is fast only where the CPU has bfloat16 instructions (AVX512-BF16, AMX).
 Each --isa entry times both precisions in a fresh process whose oneDNN, which runs torch's CPU
-convolutions and matrix products, may use no more than that instruction set
+convolutions and its bfloat16 matrix products, may use no more than that instruction set
 (ONEDNN_MAX_CPU_ISA, with torch's own kernels limited to match by ATEN_CPU_CAPABILITY). So a
-server shows what a laptop without those instructions would get (AVX2), and ALL is the CPU as it
-is. A step is one of train_policy's: a minibatch of 64 from a dataset of random images, forward,
-backward and Adam, with one torch thread; the median of --rounds rounds is kept.
+server shows about what a laptop without those instructions would get (AVX2), and ALL is the CPU
+as it is; the float32 matrix products of the dense layers, a small part of a step, may still use
+the whole CPU. A round is one call of train_policy: --steps steps of a minibatch of 64 from a
+dataset of random images (forward, backward and Adam, without image shifts) and the held-out
+loss it measures at the end, with one torch thread; the median of --rounds rounds is kept.
 """
 
 from __future__ import annotations

@@ -19,6 +19,8 @@ PATIENCE_CHECK_EVERY = 100  # with a patience, steps between measurements of the
 # its inputs channels-last and Adam fused, the layout and the optimizer that suit those kernels.
 # Fast on CPUs with bfloat16 instructions (AVX512-BF16, AMX) and on recent GPUs; its weights
 # differ from fp32's in rounding, so its runs are other runs. Acting and validation stay float32.
+# Measured on ImagePolicy (both tasks' default CNN); FieldPolicy's spatial softmax would locate
+# to about 1/128 of the map in bfloat16, untested.
 PRECISIONS = ("fp32", "bf16")
 
 
@@ -44,12 +46,21 @@ def mse(
 
 
 def trainable(policy: nn.Module, device: torch.device, lr: float, precision: str) -> torch.optim.Adam:
-    """Move `policy` to `device` (channels-last for bf16, see PRECISIONS) and return its Adam optimizer."""
+    """Make `policy` ready to train in `precision`, in place, and return its Adam optimizer.
+
+    It moves to `device`, and for bf16 to channels-last, with a fused Adam (see PRECISIONS).
+    """
+    _check_precision(precision)
     policy.to(device)
     if precision == "bf16":
         policy.to(memory_format=torch.channels_last)
         return torch.optim.Adam(policy.parameters(), lr=lr, fused=True)
     return torch.optim.Adam(policy.parameters(), lr=lr)
+
+
+def _check_precision(precision: str) -> None:
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
 
 
 def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
@@ -115,8 +126,7 @@ def train_policy(
     train_idx, val_idx = np.flatnonzero(~held_out), np.flatnonzero(held_out)
     if len(train_idx) == 0:
         raise ValueError("the dataset has no training samples")
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    _check_precision(precision)
     bf16 = precision == "bf16"
     model.train()
     running = []

@@ -35,7 +35,8 @@ def test_config_refuses_a_push_the_arm_cannot_make_and_unknown_methods():
     assert Config().method_names == ["bc", "dagger_blend"]
 
 
-def test_training_flags_change_both_methods_and_the_test_env_but_not_the_seed():
+@pytest.mark.slow  # plays a Franka episode
+def test_training_flags_reach_the_test_env_and_may_not_set_the_seed():
     changes = changed_settings(FrankaConfig, "--success placed --precision bf16", "--training", "prog")
     assert changes == {"success": "placed", "precision": "bf16"}
     test = PushTest(FrankaConfig(**changes), 0.0, range(1))
