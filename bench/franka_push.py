@@ -47,7 +47,7 @@ from bench.run import METHODS
 from bench.stats import wilson_interval
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
-from common.dagger import VALIDATION_SEED
+from common.dagger import check_test_episodes
 from common.dataset import DatasetError
 from common.fileio import atomic_write_bytes
 from common.rollout import evaluate, expert_actor, policy_actor
@@ -76,8 +76,7 @@ class Config:
         check_minimum(self, 0, "jobs")
         if not 0 <= self.push <= PUSH_STEPS * MAX_EE_STEP:
             raise ValueError(f"--push must be in [0, {PUSH_STEPS * MAX_EE_STEP:g}] metres, got {self.push}")
-        if self.test_episodes > VALIDATION_SEED:
-            raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
+        check_test_episodes(self.test_episodes)
         self.jobs = self.jobs or usable_cores()
         unknown = sorted(set(self.method_names) - set(METHODS))
         if unknown or not self.method_names:

@@ -33,7 +33,7 @@ from bench.jobs import TrainingError, train_seeds, usable_cores
 from bench.stats import wilson_interval
 from common.checkpoint import CheckpointError
 from common.cli import arg, check_minimum, guarded, parse_config
-from common.dagger import VALIDATION_SEED
+from common.dagger import VALIDATION_SEED, check_test_episodes
 from common.dataset import DatasetError
 from common.run_files import MANIFEST_FILE
 from path2d.dagger_path2d import Config as Path2DConfig
@@ -58,8 +58,7 @@ class Config:
     def __post_init__(self) -> None:
         check_minimum(self, 1, "seeds", "first", "val_episodes", "test_episodes")
         check_minimum(self, 0, "jobs")
-        if self.test_episodes > VALIDATION_SEED:
-            raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
+        check_test_episodes(self.test_episodes)
         if self.first > Path2DConfig().iterations:
             raise ValueError(f"--first must be at most the run's {Path2DConfig().iterations} iterations")
         self.jobs = self.jobs or usable_cores()

@@ -35,7 +35,7 @@ from bench.jobs import TrainingError, changed_settings, train_seeds, usable_core
 from bench.stats import wilson_interval
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
-from common.dagger import VALIDATION_SEED
+from common.dagger import check_test_episodes
 from common.dataset import DatasetError
 from common.rollout import evaluate, policy_actor
 from path2d.dagger_path2d import Config as Path2DConfig
@@ -57,8 +57,7 @@ class Config:
     def __post_init__(self) -> None:
         check_minimum(self, 1, "seeds", "test_episodes")
         check_minimum(self, 0, "jobs")
-        if self.test_episodes > VALIDATION_SEED:
-            raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
+        check_test_episodes(self.test_episodes)
         self.jobs = self.jobs or usable_cores()
 
     def training(self) -> dict[str, Path2DConfig]:

@@ -61,7 +61,7 @@ from bench.stats import across_seeds, pool_curves, versus
 from bench.tasks import TASKS, TaskSpec
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
-from common.dagger import VALIDATION_SEED, DaggerConfig
+from common.dagger import DaggerConfig, check_test_episodes
 from common.dataset import AggregatedDataset, DatasetError
 from common.rollout import resolve_device
 from common.train import mse
@@ -165,8 +165,7 @@ class Config:
             )
         if not self.ray:
             self.jobs = self.jobs or self.evaluation_processes
-        if max(self.test_episodes, self.curve_episodes) > VALIDATION_SEED:
-            raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
+        check_test_episodes(self.test_episodes, self.curve_episodes)
 
     @property
     def evaluation_processes(self) -> int:

@@ -157,6 +157,12 @@ def _libc() -> ctypes.CDLL | None:
     return ctypes.CDLL(name) if name else None
 
 
+def check_test_episodes(*episodes: int) -> None:
+    """Test episodes are seeds 0..n-1: refuse an n that would reach the validation seeds."""
+    if max(episodes) > VALIDATION_SEED:
+        raise ValueError(f"test episodes must stay below the validation seeds, {VALIDATION_SEED}")
+
+
 def iteration_seed(seed: int, iteration: int) -> int:
     """The torch seed of iteration `iteration` of the run with seed `seed`."""
     return seed * 1_000_003 + iteration
