@@ -4,14 +4,14 @@ An `Evaluation` names everything an evaluation depends on: the task and its sett
 (the expert, or a checkpoint) and the seeds. `play` builds a fresh env and expert for it, so its
 episodes do not depend on what the process played before (a franka_pick env keeps PyBullet
 solver state across resets) nor on which process plays it. `play_all` plays a list of them in
---jobs processes, or in this one for --jobs 1, each process running torch with --threads-per-run
-threads as training does (a CNN's outputs depend on the thread count in the last bits). So
---jobs 1 and --jobs N give the same numbers (tests/test_bench_jobs.py).
+the --jobs processes that trained the runs (bench.jobs.Workers), or in this one for --jobs 1, each
+process running torch with --threads-per-run threads as training does (a CNN's outputs depend on
+the thread count in the last bits). So --jobs 1 and --jobs N give the same numbers
+(tests/test_bench_jobs.py).
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
+from bench.jobs import Workers
 from bench.probes import Probe
 from bench.tasks import TASKS
 from common.checkpoint import load_policy
@@ -97,24 +98,20 @@ def torch_threads(threads: int) -> Iterator[None]:
         torch.set_num_threads(saved)
 
 
-def play_all(evaluations: list[Evaluation], processes: int, threads: int) -> Iterator[Played]:
-    """Play the evaluations in `processes` processes of `threads` torch threads each, yielding results in their order.
+def play_all(evaluations: list[Evaluation], workers: Workers) -> Iterator[Played]:
+    """Play the evaluations in the worker processes, or in this one with their torch threads when there is at most one.
 
     Args:
         evaluations: what to play; put the longest first, for the processes to end together.
-        processes: processes at once; 1 plays them in this process.
-        threads: torch threads per process.
+        workers: the processes (bench.jobs.Workers), warm if they trained the runs.
 
     Yields:
         What each one measured, in the order given, as soon as it and those before it are done.
-        Closing the iterator early (an error, Ctrl-C) stops the processes.
+        Closing the iterator early (an error, Ctrl-C) ends the processes still playing.
     """
-    processes = min(processes, len(evaluations))
-    if processes <= 1:
-        with torch_threads(threads):
+    if workers.parallel <= 1 or len(evaluations) <= 1:
+        with torch_threads(workers.threads):
             for e in evaluations:
                 yield play(e)
         return
-    # spawn, not fork: a forked child would inherit torch's thread pool and PyBullet's client.
-    with mp.get_context("spawn").Pool(processes, torch.set_num_threads, (threads,)) as pool:
-        yield from pool.imap(play, evaluations)  # leaving the block terminates the workers
+    yield from workers.play(evaluations)

@@ -5,22 +5,24 @@ runner (`train_all`), then evaluates them all from the cache. A runner trains ea
 cache folder (bench/cache.py), tells a `Board` how far each one is, and returns the jobs that
 failed, having trained the others.
 
-`run_local` starts --jobs worker processes (`python -m bench.jobs`), each training one run after
-another, so that each imports torch and the tasks once. Each sets --threads-per-run torch threads
-(torch.set_num_threads, and OMP_NUM_THREADS in its environment) before any torch work: torch's
-float sums depend on the thread count, so a run's weights depend on it and not on how many runs
-train beside it. Processes, not threads, because of the GIL and torch's process-wide state. What
-a run prints, Python's output and C's, goes to WORK_DIR/TASK/NAME/train.log. Its progress is read
-from its manifest, which it rewrites atomically after every iteration, so an interrupted call
-leaves every run resumable; a worker that dies fails its run only, and a fresh one takes the next.
+`Workers` are the processes on this machine (`python -m bench.jobs`, --jobs of them): each trains
+one run after another, and then plays the call's evaluations (bench/evaluation.py), so that each
+imports torch and the tasks once. Each sets --threads-per-run torch threads (torch.set_num_threads,
+and OMP_NUM_THREADS in its environment) before any torch work: torch's float sums depend on the
+thread count, so a run's weights depend on it and not on how many runs train beside it.
+Processes, not threads, because of the GIL and torch's process-wide state. What a run prints,
+Python's output and C's, goes to WORK_DIR/TASK/NAME/train.log. Its progress is read from its
+manifest, which it rewrites atomically after every iteration, so an interrupted call leaves every
+run resumable; a worker that dies fails its run only, and a fresh one takes the next.
 """
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import functools
-import json
 import os
+import pickle
 import select
 import shlex
 import shutil
@@ -321,10 +323,23 @@ def train_here(task: str, cfg: DaggerConfig, stop_after: int | None = None) -> s
     return None
 
 
-class _Worker:
-    """A process on this machine that trains jobs one after another, so that it imports torch and the tasks once.
+class WorkerDied(RuntimeError):
+    """A worker process ended before answering."""
 
-    It reads a job per line on its stdin and answers on a pipe of its own. Outside a job its output
+
+def _frame(message: Any) -> bytes:
+    """A message between this process and a worker: one line, a pickle in base64 (which holds no newline)."""
+    return base64.b64encode(pickle.dumps(message)) + b"\n"
+
+
+def _unframe(line: bytes) -> Any:
+    return pickle.loads(base64.b64decode(line))
+
+
+class _Worker:
+    """A process on this machine that trains runs and plays evaluations one after another, importing torch once.
+
+    It reads a request per line on its stdin and answers on a pipe of its own. Outside a run its output
     (PyBullet's banner on import, or why it could not start) goes to a pipe read only if it dies,
     so that it does not break the progress lines.
     """
@@ -343,31 +358,39 @@ class _Worker:
             stderr=subprocess.PIPE,
             env=env,
             pass_fds=(write_end,),
-            bufsize=0,  # a job is written whole or, to a process that died, not at all
+            bufsize=0,  # a request is written whole or, to a process that died, not at all
         )
         os.close(write_end)
-        self.answers = os.fdopen(answers)
-        self.job: Job | None = None
+        self.answers = os.fdopen(answers, "rb")
+        self.job: Job | None = None  # the run it trains
         self.since = 0.0  # when it took the job
         self.resumed_after = 0  # the job's iterations complete before
+
+    def ask(self, *request: Any) -> None:
+        """Send a request: ("train", task, cfg) or ("play", evaluation)."""
+        with contextlib.suppress(BrokenPipeError):  # it died: `answer` says why
+            self.process.stdin.write(_frame(request))
 
     def give(self, job: Job, done: int) -> None:
         """Start training `job`, of which `done` iterations are complete."""
         self.job, self.since, self.resumed_after = job, time.monotonic(), done
-        with contextlib.suppress(BrokenPipeError):  # it died: `answer` says why
-            self.process.stdin.write(json.dumps({"task": job.task, "config": asdict(job.cfg)}).encode() + b"\n")
+        self.ask("train", job.task, job.cfg)
 
-    def answer(self) -> str | None:
-        """Why its job failed (None: it did not), once `answers` is readable."""
+    def answer(self) -> Any:
+        """Its answer to the request, once `answers` is readable.
+
+        Raises:
+            WorkerDied: it ended without one; the message says why, on one line.
+        """
         line = self.answers.readline()
         if line:
-            return json.loads(line)
-        code = self.process.wait()  # no answer: it died
+            return _unframe(line)
+        code = self.process.wait()
         how = f"signal {-code}" if code < 0 else f"exit code {code}"
-        detail = self.process.stderr.read().decode(errors="replace")  # what it printed outside a job
-        if "Traceback" not in detail:  # it died in the job, not before it (on an import, say)
-            detail = self.job.log.read_text(errors="replace") if self.job.log.exists() else ""
-        return f"its process died ({how}): {_last_line(detail)}"
+        detail = self.process.stderr.read().decode(errors="replace")  # what it printed outside a run
+        if "Traceback" not in detail and self.job and self.job.log.exists():  # it died in the run, not on an import
+            detail = self.job.log.read_text(errors="replace")
+        raise WorkerDied(f"its process died ({how}): {_last_line(detail)}")
 
     def stop(self) -> None:
         """End the process, whatever it is doing."""
@@ -377,21 +400,44 @@ class _Worker:
             stream.close()
 
 
-def run_local(jobs: list[Job], board: Board, parallel: int, threads: int) -> list[Failure]:
-    """Train the jobs on this machine, in `parallel` processes.
+class Workers:
+    """Up to `parallel` worker processes on this machine, each with `threads` torch threads, started when first needed.
+
+    The processes that trained a call's runs then play its evaluations, already warm. Use it as a
+    context manager: leaving the block ends them, whatever they are doing.
 
     Args:
-        jobs: the runs, started in this order.
-        board: told of every start, iteration and end.
-        parallel: processes at once.
-        threads: torch threads of each.
-
-    Returns:
-        The jobs that failed. An interrupted call stops the others, which resume next time.
+        parallel: processes at most.
+        threads: torch threads of each (and its OMP_NUM_THREADS).
     """
-    waiting, failures = list(jobs), []
-    workers = [_Worker(threads) for _ in range(min(parallel, len(jobs)))]
-    try:
+
+    def __init__(self, parallel: int, threads: int) -> None:
+        self.parallel, self.threads = parallel, threads
+        self._workers: list[_Worker] = []
+
+    def __enter__(self) -> Workers:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for worker in self._workers:
+            worker.stop()
+        self._workers.clear()
+
+    def _start(self, wanted: int) -> list[_Worker]:
+        """The processes, started up to `wanted` of them (within `parallel`)."""
+        while len(self._workers) < min(self.parallel, wanted):
+            self._workers.append(_Worker(self.threads))
+        return self._workers
+
+    def train(self, jobs: list[Job], board: Board) -> list[Failure]:
+        """Train the jobs, started in this order; a `Runner`.
+
+        Returns:
+            The jobs that failed; a process that dies fails its job only, and a fresh one takes the next.
+            An interrupted call stops the others, which resume next time.
+        """
+        waiting, failures = list(jobs), []
+        workers = self._start(len(jobs))
         while waiting or any(w.job for w in workers):
             for worker in workers:
                 if worker.job is None and waiting:
@@ -404,7 +450,11 @@ def run_local(jobs: list[Job], board: Board, parallel: int, threads: int) -> lis
             for worker in busy:
                 board.advance(worker.job, cache.progress(worker.job.cfg)[1])
                 if worker.answers in ready:
-                    job, reason = worker.job, worker.answer()
+                    job = worker.job
+                    try:
+                        reason = worker.answer()
+                    except WorkerDied as died:
+                        reason = str(died)
                     if reason:
                         failures.append(Failure(job, reason))
                     else:
@@ -413,22 +463,78 @@ def run_local(jobs: list[Job], board: Board, parallel: int, threads: int) -> lis
                     worker.job = None
                     if worker.process.poll() is not None:  # it died: a fresh one takes the next job
                         worker.stop()
-                        workers[workers.index(worker)] = _Worker(threads)
+                        workers[workers.index(worker)] = _Worker(self.threads)
             board.redraw()
-    finally:
-        for worker in workers:
-            worker.stop()
-    return failures
+        return failures
+
+    def play(self, evaluations: list[Any]) -> Iterator[Any]:
+        """Play the evaluations (bench.evaluation.Evaluation) in the processes.
+
+        Yields:
+            What each measured, in their order, as soon as it and those before it are done.
+
+        Raises:
+            What an evaluation raised, or WorkerDied. Either way, or when the iterator is closed early,
+            the processes still playing are ended.
+        """
+        workers = self._start(len(evaluations))
+        waiting = list(enumerate(evaluations))
+        busy: dict[_Worker, int] = {}  # worker -> the index of the evaluation it plays
+        done: dict[int, Any] = {}
+        next_index = 0
+        try:
+            while next_index < len(evaluations):
+                for worker in workers:
+                    if worker not in busy and waiting:
+                        busy[worker], evaluation = waiting.pop(0)
+                        worker.ask("play", evaluation)
+                ready, _, _ = select.select([w.answers for w in busy], [], [])
+                for worker in [w for w in busy if w.answers in ready]:
+                    played, error = worker.answer()
+                    if error is not None:
+                        raise error
+                    done[busy.pop(worker)] = played
+                while next_index in done:
+                    yield done.pop(next_index)
+                    next_index += 1
+        finally:
+            for worker in busy:  # their answers will not be read: they go, and fresh ones start when needed
+                worker.stop()
+            self._workers[:] = [w for w in self._workers if w not in busy]
+
+
+def run_local(jobs: list[Job], board: Board, parallel: int, threads: int) -> list[Failure]:
+    """Train the jobs on this machine, in `parallel` fresh processes of `threads` torch threads (`Workers.train`)."""
+    with Workers(parallel, threads) as workers:
+        return workers.train(jobs, board)
 
 
 def _serve(threads: str, answers: str) -> None:
-    """The loop of a `_Worker`'s process: train each job read from stdin, answer on the file descriptor `answers`."""
+    """The loop of a `_Worker`'s process: answer each request read from stdin on the file descriptor `answers`.
+
+    A run answers None, or why it failed; an evaluation answers (what it measured, None), or
+    (None, the error it raised).
+    """
+    from bench.evaluation import play  # here, not at the top: bench.evaluation imports this module
+
     torch.set_num_threads(int(threads))
-    with os.fdopen(int(answers), "w") as out:
-        for line in sys.stdin:
-            request = json.loads(line)
-            reason = train_here(request["task"], TASKS[request["task"]].config(**request["config"]))
-            out.write(json.dumps(reason) + "\n")
+    with os.fdopen(int(answers), "wb") as out:
+        for line in sys.stdin.buffer:
+            kind, *args = _unframe(line)
+            if kind == "train":
+                answer = train_here(*args)
+            else:
+                # Its output (PyBullet prints on connect) would fill the pipe that is read only if this process dies.
+                with output_to(Path(os.devnull)):
+                    try:
+                        answer = (play(*args), None)
+                    except Exception as e:  # the caller raises it
+                        answer = (None, e)
+            try:
+                frame = _frame(answer)
+            except Exception:  # an error that cannot be pickled goes as its one line
+                frame = _frame((None, RuntimeError(one_line(answer[1]))))
+            out.write(frame)
             out.flush()
 
 

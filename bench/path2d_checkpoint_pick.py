@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 
 from bench.cache import Run
 from bench.evaluation import Evaluation, play_all
-from bench.jobs import TrainingError, train_seeds, usable_cores
+from bench.jobs import TrainingError, Workers, train_seeds, usable_cores
 from bench.stats import wilson_interval
 from common.checkpoint import CheckpointError
 from common.cli import arg, check_minimum, guarded, parse_config
@@ -76,24 +76,20 @@ def main(argv: list[str] | None = None) -> None:
 
     val_seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
     candidates = [(run, i) for run in runs for i in range(cfg.first, run.cfg.iterations + 1)]
-    scored = play_all([on(run.models_dir / f"model_{i}.pth", val_seeds) for run, i in candidates], cfg.jobs, 1)
     picks: dict[Path, tuple[int, float, int]] = {}  # models folder -> (successes, -error sum, iteration) of the best
-    for (run, i), played in zip(candidates, scored, strict=True):
-        rank = (sum(e.success for e in played.episodes), -sum(e.final_error for e in played.episodes), i)
-        picks[run.models_dir] = max(picks.get(run.models_dir, rank), rank)
+    with Workers(cfg.jobs, 1) as workers:
+        scored = list(play_all([on(run.models_dir / f"model_{i}.pth", val_seeds) for run, i in candidates], workers))
+        for (run, i), played in zip(candidates, scored, strict=True):
+            rank = (sum(e.success for e in played.episodes), -sum(e.final_error for e in played.episodes), i)
+            picks[run.models_dir] = max(picks.get(run.models_dir, rank), rank)
+        test_models = [run.models_dir / "best.pth" for run in runs]
+        test_models += [run.models_dir / f"model_{picks[run.models_dir][2]}.pth" for run in runs]
+        tests = list(play_all([on(model, range(cfg.test_episodes)) for model in test_models], workers))
     across = max(runs, key=lambda run: (*picks[run.models_dir][:2], -run.cfg.seed))
 
     def own_pick(run: Run) -> int:
         return json.loads((run.models_dir / MANIFEST_FILE).read_text())["best_iteration"]
 
-    tests = list(
-        play_all(
-            [on(run.models_dir / "best.pth", range(cfg.test_episodes)) for run in runs]
-            + [on(run.models_dir / f"model_{picks[run.models_dir][2]}.pth", range(cfg.test_episodes)) for run in runs],
-            cfg.jobs,
-            1,
-        )
-    )
     wins = [sum(e.success for e in t.episodes) for t in tests]
     n = cfg.test_episodes
     print(f"\n{n} test episodes per pick (seeds 0-{n - 1}); {cfg.val_episodes} validation episodes per model")

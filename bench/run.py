@@ -54,7 +54,7 @@ from bench import figures
 from bench.cache import NOT_SETTINGS, Run, load, place
 from bench.evaluation import Evaluation, Played, play_all, torch_threads
 from bench.franka_render_speed import OURS, STOCK, compare
-from bench.jobs import Job, Runner, TrainingError, run_local, train_all, usable_cores
+from bench.jobs import Job, Runner, TrainingError, Workers, train_all, usable_cores
 from bench.probes import describe
 from bench.report import machine, read_results, summary, update_results
 from bench.stats import across_seeds, pool_curves, versus
@@ -221,10 +221,10 @@ def plan(spec: TaskSpec, cfg: Config) -> RunPlan:
     )
 
 
-def runner(cfg: Config) -> Runner:
-    """What trains the runs: processes on this machine, or Ray tasks with --ray."""
+def runner(cfg: Config, workers: Workers) -> Runner:
+    """What trains the runs: the processes on this machine, or Ray tasks with --ray."""
     if not cfg.ray:
-        return functools.partial(run_local, parallel=cfg.jobs, threads=cfg.threads_per_run)
+        return workers.train
     try:
         if cfg.ray == "local":
             # Ray reads this on import: a cluster of this machine alone listens on the loopback address only.
@@ -440,25 +440,26 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
     path = Path(cfg.out) / "results.json"
     results = read_results(path)  # a file that cannot be updated stops the call before any training
     plans = {name: plan(TASKS[name], cfg) for name in cfg.task_names}
-    train_all([job for name, runs_plan in plans.items() for job in runs_plan.jobs(name)], runner(cfg))
-    benches = {name: TaskBench(TASKS[name], cfg, runs_plan) for name, runs_plan in plans.items()}
-    wanted = {name: bench.evaluations() for name, bench in benches.items()}
-    # Every task's evaluations in one set of processes, started once; each task is measured and
-    # written as soon as its own are done.
-    played = play_all([e for es in wanted.values() for e in es], cfg.evaluation_processes, cfg.threads_per_run)
-    with contextlib.closing(played):  # an error stops the evaluation processes
-        for name, bench in benches.items():
-            task_played = list(itertools.islice(played, len(wanted[name])))
-            with torch_threads(cfg.threads_per_run):  # as in the evaluation processes, whatever --jobs is
-                measured = bench.measure(task_played, path.parent)
-            entry = {
-                "date": datetime.now().astimezone().isoformat(timespec="seconds"),
-                "command": command,
-                "machine": machine(),
-                "config": asdict(cfg),
-                **measured,
-            }
-            results = update_results(path, name, entry)
+    # The processes that train the runs (without --ray) then play every task's evaluations; each
+    # task is measured and written as soon as its own are done.
+    with Workers(cfg.evaluation_processes, cfg.threads_per_run) as workers:
+        train_all([job for name, runs_plan in plans.items() for job in runs_plan.jobs(name)], runner(cfg, workers))
+        benches = {name: TaskBench(TASKS[name], cfg, runs_plan) for name, runs_plan in plans.items()}
+        wanted = {name: bench.evaluations() for name, bench in benches.items()}
+        played = play_all([e for es in wanted.values() for e in es], workers)
+        with contextlib.closing(played):  # an error ends the processes still playing
+            for name, bench in benches.items():
+                task_played = list(itertools.islice(played, len(wanted[name])))
+                with torch_threads(cfg.threads_per_run):  # as in the evaluation processes, whatever --jobs is
+                    measured = bench.measure(task_played, path.parent)
+                entry = {
+                    "date": datetime.now().astimezone().isoformat(timespec="seconds"),
+                    "command": command,
+                    "machine": machine(),
+                    "config": asdict(cfg),
+                    **measured,
+                }
+                results = update_results(path, name, entry)
     return results
 
 

@@ -3,12 +3,14 @@
 import functools
 import io
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
 from bench import cache, evaluation, jobs, run
 from bench.parallel_speed import numbers, run_differences
+from common.checkpoint import CheckpointError
 
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 
@@ -98,8 +100,29 @@ def test_an_evaluation_measures_the_same_in_any_process_after_any_other():
 
     alone = evaluation.play(franka((3, 4)))
     for processes in (1, 2):  # after another evaluation in the same process, and in a process of its own
-        before, after = evaluation.play_all([franka((0, 1, 2)), franka((3, 4))], processes=processes, threads=1)
+        with jobs.Workers(processes, threads=1) as workers:
+            before, after = evaluation.play_all([franka((0, 1, 2)), franka((3, 4))], workers)
         assert [e.seed for e in after.episodes] == [3, 4] and len(before.episodes) == 3
         for ours, theirs in zip(after.episodes, alone.episodes, strict=True):
             assert (ours.success, ours.final_error, ours.length) == (theirs.success, theirs.final_error, theirs.length)
         assert after.mse == alone.mse and after.mse == 0.0  # the expert drives: its actions are its labels
+
+
+def test_the_processes_that_trained_play_the_evaluations_and_pass_on_their_errors(tmp_path):
+    cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path))
+    trained = run.plan(run.TASKS["path2d"], cfg).jobs("path2d")[:2]
+    env, expert_kwargs = trained[0].cfg.task_kwargs()[:2]
+    expert = evaluation.Evaluation("path2d", env, expert_kwargs, "", (0, 1))
+    models = [replace(expert, model=str(Path(job.cfg.models_dir) / "best.pth")) for job in trained]
+    with jobs.Workers(2, threads=1) as workers:
+        assert workers.train(trained, jobs.Board(trained, io.StringIO())) == []
+        pids = [w.process.pid for w in workers._workers]
+        played = list(evaluation.play_all([*models, expert], workers))
+        assert [w.process.pid for w in workers._workers] == pids  # no process was started for them
+        here = list(evaluation.play_all(models, jobs.Workers(1, threads=1)))  # in this process
+        assert [p.mse for p in played] == [p.mse for p in here] + [0.0] and here[0].mse > 0
+        missing = replace(expert, model=str(tmp_path / "missing.pth"))
+        with pytest.raises(CheckpointError, match="missing.pth: no such checkpoint file"):
+            list(evaluation.play_all([expert, missing], workers))
+        again = list(evaluation.play_all([expert, expert], workers))  # fresh processes replace those ended
+        assert [len(p.episodes) for p in again] == [2, 2] and len(workers._workers) == 2
