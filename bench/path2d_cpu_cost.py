@@ -6,7 +6,8 @@
 Both are path2d.dagger_path2d's default command, the second with --cheaper's flags on top. Each
 training seed of each is a run in the benchmark's cache (bench/cache.py), trained the way
 bench.run trains: --jobs processes of one torch thread each, a rerun reusing what is complete.
-Then each run's best.pth plays the held-out test episodes, seeds 0..N-1.
+Then each run's best.pth plays the held-out test episodes, seeds 0..N-1, in --jobs processes of one
+torch thread each (bench/evaluation.py).
 
 A run's CPU seconds are those its training process spent, summed over its iterations (the
 cpu_seconds of each metrics row: collection, training and validation). They leave out the time
@@ -28,16 +29,14 @@ if not __package__:  # run as a file: import the project from the repository roo
 import statistics
 from dataclasses import asdict, dataclass, replace
 
-import torch
-
-from bench.cache import settings_key
-from bench.jobs import TrainingError, changed_settings, train_seeds, usable_cores
+from bench.cache import Run, settings_key
+from bench.evaluation import Evaluation, play_all
+from bench.jobs import TrainingError, Workers, changed_settings, train_seeds, usable_cores
 from bench.stats import wilson_interval
-from common.checkpoint import CheckpointError, load_policy
+from common.checkpoint import CheckpointError
 from common.cli import arg, check_minimum, guarded, parse_config
 from common.dagger import check_test_episodes
 from common.dataset import DatasetError
-from common.rollout import evaluate, policy_actor
 from path2d.dagger_path2d import Config as Path2DConfig
 from path2d.task import TASK
 
@@ -52,7 +51,9 @@ class Config:
     seeds: int = arg(3, "training seeds 0..S-1 of each")
     test_episodes: int = arg(200, "held-out test episodes per policy, seeds 0..N-1")
     work_dir: str = arg("data/bench", "cache of training runs, one folder per run (shared with bench.run)")
-    jobs: int = arg(0, f"training runs at once, one thread each (0: the usable cores, here {usable_cores()})")
+    jobs: int = arg(
+        0, f"training runs, then tests, at once, one thread each (0: the usable cores, here {usable_cores()})"
+    )
 
     def __post_init__(self) -> None:
         check_minimum(self, 1, "seeds", "test_episodes")
@@ -73,21 +74,23 @@ def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
     runs = train_seeds(TASK.name, cfg.training(), cfg.seeds, Path(cfg.work_dir), cfg.jobs)
 
-    torch.set_num_threads(1)
-    device = torch.device("cpu")
     print(f"\n{cfg.test_episodes} test episodes per run (seeds 0-{cfg.test_episodes - 1}); one torch thread per run")
     print(f"{'training':<34} {'CPU s per seed':<24} {'mean':>6} {'successes per seed':<22} {'pooled':>8}  Wilson 95%")
+    every = [run for setting_runs in runs.values() for run in setting_runs]
+    for run in every:
+        if any("cpu_seconds" not in row for row in run.rows):
+            raise ValueError(f"{run.models_dir}: trained before CPU seconds were recorded; delete {run.name}")
+
+    def test(run: Run) -> Evaluation:
+        env, expert = run.cfg.task_kwargs()[:2]
+        return Evaluation(TASK.name, env, expert, str(run.models_dir / "best.pth"), tuple(range(cfg.test_episodes)))
+
+    with Workers(cfg.jobs, 1) as workers:
+        played = play_all([test(run) for run in every], workers)
+        wins_of = {run.models_dir: sum(e.success for e in p.episodes) for run, p in zip(every, played, strict=True)}
     for name, setting_runs in runs.items():
-        cpu, wins = [], []
-        for run in setting_runs:
-            if any("cpu_seconds" not in row for row in run.rows):
-                raise ValueError(f"{run.models_dir}: trained before CPU seconds were recorded; delete {run.name}")
-            cpu.append(sum(row["cpu_seconds"] for row in run.rows))
-            policy, ckpt = load_policy(run.models_dir / "best.pth", TASK)
-            env = TASK.make_env(**ckpt["env"])
-            episodes = evaluate(env, TASK, policy_actor(policy.to(device), device), range(cfg.test_episodes))
-            env.close()
-            wins.append(sum(e.success for e in episodes))
+        cpu = [sum(row["cpu_seconds"] for row in run.rows) for run in setting_runs]
+        wins = [wins_of[run.models_dir] for run in setting_runs]
         total, n = sum(wins), cfg.test_episodes * len(wins)
         low, high = wilson_interval(total, n)
         print(
