@@ -323,7 +323,7 @@ def train_here(task: str, cfg: DaggerConfig, stop_after: int | None = None) -> s
     return None
 
 
-class WorkerDied(RuntimeError):
+class WorkerDied(ChildProcessError):  # an OSError: the scripts end on it with one line
     """A worker process ended before answering."""
 
 

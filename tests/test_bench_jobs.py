@@ -126,3 +126,9 @@ def test_the_processes_that_trained_play_the_evaluations_and_pass_on_their_error
             list(evaluation.play_all([expert, missing], workers))
         again = list(evaluation.play_all([expert, expert], workers))  # fresh processes replace those ended
         assert [len(p.episodes) for p in again] == [2, 2] and len(workers._workers) == 2
+        killed = workers._workers[0].process
+        killed.kill()  # as the OOM killer would
+        killed.wait()
+        with pytest.raises(jobs.WorkerDied, match=r"its process died \(signal 9\)"):
+            list(evaluation.play_all([expert, expert], workers))
+        assert killed.pid not in [w.process.pid for w in workers._workers]
