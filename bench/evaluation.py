@@ -4,9 +4,10 @@ An `Evaluation` names everything an evaluation depends on: the task and its sett
 (the expert, or a checkpoint) and the seeds. `play` builds a fresh env and expert for it, so its
 episodes do not depend on what the process played before (a franka_pick env keeps PyBullet
 solver state across resets) nor on which process plays it. `play_all` plays a list of them in
-the --jobs processes that trained the runs (bench.jobs.Workers), or in this one for --jobs 1, each
-process running torch with --threads-per-run threads as training does (a CNN's outputs depend on
-the thread count in the last bits). So --jobs 1 and --jobs N give the same numbers
+--jobs worker processes (bench.jobs.Workers: those that trained the call's runs, where it trained
+any), or in this one for --jobs 1, each process running torch with --threads-per-run threads as
+training does (a CNN's outputs depend on the thread count in the last bits), and with the flush
+of denormal floats off, whatever training set. So --jobs 1 and --jobs N give the same numbers
 (tests/test_bench_jobs.py).
 """
 
@@ -16,16 +17,18 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import torch
 
-from bench.jobs import Workers
 from bench.probes import Probe
 from bench.tasks import TASKS
 from common.checkpoint import load_policy
 from common.rollout import Episode, evaluate, expert_actor, policy_actor, resolve_device
+
+if TYPE_CHECKING:  # bench.jobs imports this module
+    from bench.jobs import Workers
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,9 @@ class Played(NamedTuple):
 
 def play(evaluation: Evaluation) -> Played:
     """Play an evaluation in a fresh env, with a fresh expert."""
+    # Training turns this on for its process (common/dagger.py), and a process that trained may
+    # play next (bench.jobs.Workers): every evaluation plays with torch's default, off.
+    torch.set_flush_denormal(False)
     spec = TASKS[evaluation.task]
     env = spec.task.make_env(**evaluation.env)
     try:
@@ -99,7 +105,7 @@ def torch_threads(threads: int) -> Iterator[None]:
 
 
 def play_all(evaluations: list[Evaluation], workers: Workers) -> Iterator[Played]:
-    """Play the evaluations in the worker processes, or in this one with their torch threads when there is at most one.
+    """Play the evaluations in the worker processes, or here with their torch threads for 1 process or 1 evaluation.
 
     Args:
         evaluations: what to play; put the longest first, for the processes to end together.

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from bench.jobs import TrainingError, changed_settings, train_seeds, usable_cores
+from bench.jobs import TrainingError, Workers, changed_settings, train_seeds, usable_cores
 from bench.probes import Probe
 from bench.run import METHODS
 from bench.stats import wilson_interval
@@ -133,7 +133,8 @@ def main() -> None:
             raise ValueError(f"--training sets {', '.join(clash)}, which the method {method} sets")
     base = replace(replace(FrankaConfig(), **changes), progress=False)
     settings = {m: replace(base, **METHODS[m]) for m in cfg.method_names}
-    runs = train_seeds(TASK.name, settings, cfg.seeds, Path(cfg.work_dir), cfg.jobs)
+    with Workers(cfg.jobs, 1) as workers:
+        runs = train_seeds(TASK.name, settings, cfg.seeds, Path(cfg.work_dir), workers)
 
     torch.set_num_threads(1)
     seeds = range(cfg.test_episodes)

@@ -1,4 +1,4 @@
-"""Training the benchmark's runs side by side: the local runner, and what it shares with bench/ray_runs.py.
+"""The benchmark's runs and evaluations side by side: the local worker processes, and what bench/ray_runs.py shares.
 
 bench.run plans every run a call needs, hands those that the cache does not hold complete to a
 runner (`train_all`), then evaluates them all from the cache. A runner trains each `Job` in its
@@ -13,35 +13,38 @@ thread count, so a run's weights depend on it and not on how many runs train bes
 Processes, not threads, because of the GIL and torch's process-wide state. What a run prints,
 Python's output and C's, goes to WORK_DIR/TASK/NAME/train.log. Its progress is read from its
 manifest, which it rewrites atomically after every iteration, so an interrupted call leaves every
-run resumable; a worker that dies fails its run only, and a fresh one takes the next.
+run resumable; a worker that dies fails its run only, and a fresh one takes the next. One that
+dies in an evaluation ends the call (`WorkerDied`): an evaluation is rerun with the next call.
 """
 
 from __future__ import annotations
 
-import base64
 import contextlib
-import functools
 import os
 import pickle
 import select
 import shlex
 import shutil
+import struct
 import subprocess
 import sys
+import threading
 import time
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, replace
 from datetime import datetime
 from pathlib import Path
-from typing import Any, NamedTuple, TextIO
+from typing import Any, BinaryIO, NamedTuple, TextIO
 
 import torch
 
 from bench import cache
+from bench.evaluation import Evaluation, Played, play
 from bench.tasks import TASKS
 from common.cli import parse_config
 from common.dagger import DaggerConfig
+from common.native_output import quiet_native_output
 
 ROOT = Path(__file__).resolve().parents[1]  # the repository root, which a run's process imports the project from
 POLL_SECONDS = 0.5
@@ -246,19 +249,19 @@ def changed_settings(config: type[DaggerConfig], flags: str, option: str, prog: 
 
 
 def train_seeds(
-    task: str, settings: dict[str, DaggerConfig], seeds: int, work_dir: Path, parallel: int
+    task: str, settings: dict[str, DaggerConfig], seeds: int, work_dir: Path, workers: Workers
 ) -> dict[str, list[cache.Run]]:
     """Training seeds 0..seeds-1 of each setting, from the cache, trained there first where it lacks them.
 
     The runs train seed by seed, so that the settings of one seed train side by side under the
-    same load, in `parallel` processes of one torch thread each (`run_local`).
+    same load, in the worker processes, which may then play the evaluations.
 
     Args:
         task: the task's name.
         settings: label -> training config; its seed is replaced by each training seed.
         seeds: how many training seeds.
         work_dir: the cache (bench.cache.place).
-        parallel: training processes at once.
+        workers: the processes that train them.
 
     Returns:
         label -> the complete runs, by seed.
@@ -271,7 +274,7 @@ def train_seeds(
         for label, cfg in settings.items()
     }
     jobs = [Job(task, label, configs[label][s]) for s in range(seeds) for label in configs]
-    train_all(jobs, functools.partial(run_local, parallel=parallel, threads=1))
+    train_all(jobs, workers.train)
     return {label: [cache.load(c) for c in cs] for label, cs in configs.items()}
 
 
@@ -323,25 +326,36 @@ def train_here(task: str, cfg: DaggerConfig, stop_after: int | None = None) -> s
     return None
 
 
-class WorkerDied(ChildProcessError):  # an OSError: the scripts end on it with one line
+class WorkerDied(ChildProcessError):  # an OSError, so that the scripts end on it with one line
     """A worker process ended before answering."""
 
 
-def _frame(message: Any) -> bytes:
-    """A message between this process and a worker: one line, a pickle in base64 (which holds no newline)."""
-    return base64.b64encode(pickle.dumps(message)) + b"\n"
+_LENGTH = struct.Struct("<Q")  # the byte count that precedes each message between this process and a worker
 
 
-def _unframe(line: bytes) -> Any:
-    return pickle.loads(base64.b64decode(line))
+def _send(stream: BinaryIO, message: Any) -> None:
+    """Write one message: its pickle's length, then the pickle."""
+    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.write(_LENGTH.pack(len(data)) + data)
+    stream.flush()
+
+
+def _receive(stream: BinaryIO) -> tuple[bool, Any]:
+    """Read one message: (True, it), or (False, None) where the stream ends before a whole one."""
+    head = stream.read(_LENGTH.size)
+    if len(head) < _LENGTH.size:
+        return False, None
+    (length,) = _LENGTH.unpack(head)
+    data = stream.read(length)
+    return (True, pickle.loads(data)) if len(data) == length else (False, None)
 
 
 class _Worker:
     """A process on this machine that trains runs and plays evaluations one after another, importing torch once.
 
-    It reads a request per line on its stdin and answers on a pipe of its own. Outside a run its output
-    (PyBullet's banner on import, or why it could not start) goes to a pipe read only if it dies,
-    so that it does not break the progress lines.
+    It reads requests on its stdin and answers on a pipe of its own, one at a time. Outside a run
+    its output (PyBullet's banner on import, or why it could not start) goes to a pipe read only if
+    it dies, so that it does not break the progress lines.
     """
 
     def __init__(self, threads: int) -> None:
@@ -358,7 +372,6 @@ class _Worker:
             stderr=subprocess.PIPE,
             env=env,
             pass_fds=(write_end,),
-            bufsize=0,  # a request is written whole or, to a process that died, not at all
         )
         os.close(write_end)
         self.answers = os.fdopen(answers, "rb")
@@ -369,7 +382,7 @@ class _Worker:
     def ask(self, *request: Any) -> None:
         """Send a request: ("train", task, cfg) or ("play", evaluation)."""
         with contextlib.suppress(BrokenPipeError):  # it died: `answer` says why
-            self.process.stdin.write(_frame(request))
+            _send(self.process.stdin, request)
 
     def give(self, job: Job, done: int) -> None:
         """Start training `job`, of which `done` iterations are complete."""
@@ -380,38 +393,42 @@ class _Worker:
         """Its answer to the request, once `answers` is readable.
 
         Raises:
-            WorkerDied: it ended without one; the message says why, on one line.
+            WorkerDied: it ended without a whole one; the message says why, on one line.
         """
-        line = self.answers.readline()
-        if line:
-            return _unframe(line)
+        whole, answer = _receive(self.answers)
+        if whole:
+            return answer
         code = self.process.wait()
         how = f"signal {-code}" if code < 0 else f"exit code {code}"
         detail = self.process.stderr.read().decode(errors="replace")  # what it printed outside a run
         if "Traceback" not in detail and self.job and self.job.log.exists():  # it died in the run, not on an import
             detail = self.job.log.read_text(errors="replace")
-        raise WorkerDied(f"its process died ({how}): {_last_line(detail)}")
+        raise WorkerDied(f"its process died ({how}): {_last_line(detail)}")  # "its": the run's, or the evaluation's
 
     def stop(self) -> None:
         """End the process, whatever it is doing."""
         self.process.terminate()
         self.process.wait()
         for stream in (self.process.stdin, self.process.stderr, self.answers):
-            stream.close()
+            with contextlib.suppress(BrokenPipeError):  # closing flushes, to a process that may be gone
+                stream.close()
 
 
 class Workers:
     """Up to `parallel` worker processes on this machine, each with `threads` torch threads, started when first needed.
 
-    The processes that trained a call's runs then play its evaluations, already warm. Use it as a
-    context manager: leaving the block ends them, whatever they are doing.
+    Where the same `Workers` trains the runs and then plays the evaluations, the processes that
+    trained play them, already warm. Use it as a context manager: leaving the block ends them,
+    whatever they are doing.
 
     Args:
-        parallel: processes at most.
+        parallel: processes at most, at least 1.
         threads: torch threads of each (and its OMP_NUM_THREADS).
     """
 
     def __init__(self, parallel: int, threads: int) -> None:
+        if parallel < 1 or threads < 1:
+            raise ValueError(f"Workers needs at least one process and one thread, got {parallel} and {threads}")
         self.parallel, self.threads = parallel, threads
         self._workers: list[_Worker] = []
 
@@ -429,113 +446,155 @@ class Workers:
             self._workers.append(_Worker(self.threads))
         return self._workers
 
+    def _drop(self, gone: Iterable[_Worker]) -> None:
+        """End these processes, whose answers will not be read; fresh ones start when needed."""
+        gone = list(gone)
+        for worker in gone:
+            worker.stop()
+        self._workers[:] = [w for w in self._workers if w not in gone]
+
     def train(self, jobs: list[Job], board: Board) -> list[Failure]:
-        """Train the jobs, started in this order; a `Runner`.
+        """Train the jobs; a `Runner`.
+
+        Args:
+            jobs: the runs, started in this order.
+            board: told of every start, iteration and end.
 
         Returns:
-            The jobs that failed; a process that dies fails its job only, and a fresh one takes the next.
-            An interrupted call stops the others, which resume next time.
+            The jobs that failed: a process that dies fails its job only, and a fresh one takes the
+            next. An interrupted call stops the others, which resume next time.
         """
         waiting, failures = list(jobs), []
         workers = self._start(len(jobs))
-        while waiting or any(w.job for w in workers):
-            for worker in workers:
-                if worker.job is None and waiting:
-                    job = waiting.pop(0)
-                    done = cache.progress(job.cfg)[1]
-                    board.start(job, done)
-                    worker.give(job, done)
-            busy = [w for w in workers if w.job]
-            ready, _, _ = select.select([w.answers for w in busy], [], [], POLL_SECONDS)
-            for worker in busy:
-                board.advance(worker.job, cache.progress(worker.job.cfg)[1])
-                if worker.answers in ready:
-                    job = worker.job
-                    try:
-                        reason = worker.answer()
-                    except WorkerDied as died:
-                        reason = str(died)
-                    if reason:
-                        failures.append(Failure(job, reason))
-                    else:
-                        cache.write_timing(job.cfg, time.monotonic() - worker.since, worker.resumed_after)
-                    board.end(job, reason)
-                    worker.job = None
-                    if worker.process.poll() is not None:  # it died: a fresh one takes the next job
-                        worker.stop()
-                        workers[workers.index(worker)] = _Worker(self.threads)
-            board.redraw()
+        try:
+            while waiting or any(w.job for w in workers):
+                for worker in workers:
+                    if worker.job is None and waiting:
+                        job = waiting.pop(0)
+                        done = cache.progress(job.cfg)[1]
+                        board.start(job, done)
+                        worker.give(job, done)
+                busy = [w for w in workers if w.job]
+                ready, _, _ = select.select([w.answers for w in busy], [], [], POLL_SECONDS)
+                for worker in busy:
+                    board.advance(worker.job, cache.progress(worker.job.cfg)[1])
+                    if worker.answers in ready:
+                        job = worker.job
+                        try:
+                            reason = worker.answer()
+                        except WorkerDied as died:
+                            reason = str(died)
+                        if reason:
+                            failures.append(Failure(job, reason))
+                        else:
+                            cache.write_timing(job.cfg, time.monotonic() - worker.since, worker.resumed_after)
+                        board.end(job, reason)
+                        worker.job = None
+                        if worker.process.poll() is not None:  # it died: a fresh one takes the next job
+                            worker.stop()
+                            workers[workers.index(worker)] = _Worker(self.threads)
+                board.redraw()
+        finally:
+            self._drop([w for w in workers if w.job])
         return failures
 
-    def play(self, evaluations: list[Any]) -> Iterator[Any]:
-        """Play the evaluations (bench.evaluation.Evaluation) in the processes.
+    def play(self, evaluations: list[Evaluation]) -> Iterator[Played]:
+        """Play the evaluations in the processes, each on the next free one.
+
+        A thread hands them out, so that the processes go on playing while the caller works on what
+        was yielded (bench.run measures one task while the next task's evaluations play).
+
+        Args:
+            evaluations: what to play.
 
         Yields:
             What each measured, in their order, as soon as it and those before it are done.
 
         Raises:
-            What an evaluation raised, or WorkerDied. Either way, or when the iterator is closed early,
-            the processes still playing are ended.
+            What an evaluation raised, with the worker's traceback as a note, or WorkerDied. Either
+            way, or when the iterator is closed early, the processes still playing are ended.
         """
         workers = self._start(len(evaluations))
-        waiting = list(enumerate(evaluations))
-        busy: dict[_Worker, int] = {}  # worker -> the index of the evaluation it plays
-        done: dict[int, Any] = {}
-        next_index = 0
+        finished: dict[int, Played] = {}
+        failure: list[BaseException] = []  # the first error; the hand-out stops on it
+        news = threading.Condition()
+        closing = threading.Event()
+
+        def hand_out() -> None:
+            waiting = list(enumerate(evaluations))
+            busy: dict[_Worker, int] = {}  # worker -> the index of the evaluation it plays
+            try:
+                while (waiting or busy) and not closing.is_set():
+                    for worker in workers:
+                        if worker not in busy and waiting:
+                            busy[worker], evaluation = waiting.pop(0)
+                            worker.ask("play", evaluation)
+                    ready, _, _ = select.select([w.answers for w in busy], [], [], POLL_SECONDS)
+                    for worker in [w for w in busy if w.answers in ready]:
+                        try:
+                            played, error = worker.answer()
+                        except WorkerDied as died:
+                            driver = evaluations[busy[worker]].model or "the expert"
+                            raise WorkerDied(f"evaluation of {driver}: {died}") from None
+                        index = busy.pop(worker)
+                        if error is not None:
+                            raise error
+                        with news:
+                            finished[index] = played
+                            news.notify()
+            except BaseException as e:  # the caller raises it
+                with news:
+                    failure.append(e)
+                    news.notify()
+            finally:
+                self._drop(busy)
+
+        thread = threading.Thread(target=hand_out, name="bench.jobs.Workers.play", daemon=True)
+        thread.start()
         try:
-            while next_index < len(evaluations):
-                for worker in workers:
-                    if worker not in busy and waiting:
-                        busy[worker], evaluation = waiting.pop(0)
-                        worker.ask("play", evaluation)
-                ready, _, _ = select.select([w.answers for w in busy], [], [])
-                for worker in [w for w in busy if w.answers in ready]:
-                    played, error = worker.answer()
-                    if error is not None:
-                        raise error
-                    done[busy.pop(worker)] = played
-                while next_index in done:
-                    yield done.pop(next_index)
-                    next_index += 1
+            for index in range(len(evaluations)):
+                with news:
+                    news.wait_for(lambda: index in finished or failure)  # noqa: B023 (called here, at once)
+                    if failure:
+                        raise failure[0]
+                    played = finished.pop(index)
+                yield played
         finally:
-            for worker in busy:  # their answers will not be read: they go, and fresh ones start when needed
-                worker.stop()
-            self._workers[:] = [w for w in self._workers if w not in busy]
-
-
-def run_local(jobs: list[Job], board: Board, parallel: int, threads: int) -> list[Failure]:
-    """Train the jobs on this machine, in `parallel` fresh processes of `threads` torch threads (`Workers.train`)."""
-    with Workers(parallel, threads) as workers:
-        return workers.train(jobs, board)
+            closing.set()
+            thread.join()
 
 
 def _serve(threads: str, answers: str) -> None:
     """The loop of a `_Worker`'s process: answer each request read from stdin on the file descriptor `answers`.
 
-    A run answers None, or why it failed; an evaluation answers (what it measured, None), or
-    (None, the error it raised).
+    ("train", task, cfg) answers None, or why the run failed; ("play", evaluation) answers (what it
+    measured, None), or (None, the error it raised).
     """
-    from bench.evaluation import play  # here, not at the top: bench.evaluation imports this module
-
     torch.set_num_threads(int(threads))
     with os.fdopen(int(answers), "wb") as out:
-        for line in sys.stdin.buffer:
-            kind, *args = _unframe(line)
+        while True:
+            whole, request = _receive(sys.stdin.buffer)
+            if not whole:  # the caller closed the pipe
+                return
+            kind, *args = request
             if kind == "train":
                 answer = train_here(*args)
-            else:
-                # Its output (PyBullet prints on connect) would fill the pipe that is read only if this process dies.
-                with output_to(Path(os.devnull)):
+            elif kind == "play":
+                # PyBullet prints at every connect, into the pipe that is read only if this process dies.
+                with quiet_native_output():
                     try:
                         answer = (play(*args), None)
                     except Exception as e:  # the caller raises it
+                        e.add_note(traceback.format_exc())
                         answer = (None, e)
-            try:
-                frame = _frame(answer)
-            except Exception:  # an error that cannot be pickled goes as its one line
-                frame = _frame((None, RuntimeError(one_line(answer[1]))))
-            out.write(frame)
-            out.flush()
+            else:
+                raise ValueError(f"unknown request {kind!r}")
+            if kind == "play" and answer[1] is not None:
+                try:
+                    pickle.loads(pickle.dumps(answer))
+                except Exception:  # an error that does not survive the trip goes as its one line
+                    answer = (None, RuntimeError(one_line(answer[1])))
+            _send(out, answer)
 
 
 if __name__ == "__main__":

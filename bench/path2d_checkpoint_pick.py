@@ -68,16 +68,16 @@ def main(argv: list[str] | None = None) -> None:
     """Parse the command line (sys.argv when None), train what the cache lacks, print both picks' test scores."""
     cfg = parse_config(Config, __doc__.splitlines()[0], argv, prog=PROG)
     default = replace(Path2DConfig(), progress=False)
-    runs = train_seeds(TASK.name, {"default": default}, cfg.seeds, Path(cfg.work_dir), cfg.jobs)["default"]
     env, expert = Path2DConfig().task_kwargs()[:2]
 
     def on(model: Path, seeds: range) -> Evaluation:
         return Evaluation(TASK.name, env, expert, str(model), tuple(seeds))
 
     val_seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
-    candidates = [(run, i) for run in runs for i in range(cfg.first, run.cfg.iterations + 1)]
     picks: dict[Path, tuple[int, float, int]] = {}  # models folder -> (successes, -error sum, iteration) of the best
     with Workers(cfg.jobs, 1) as workers:
+        runs = train_seeds(TASK.name, {"default": default}, cfg.seeds, Path(cfg.work_dir), workers)["default"]
+        candidates = [(run, i) for run in runs for i in range(cfg.first, run.cfg.iterations + 1)]
         scored = list(play_all([on(run.models_dir / f"model_{i}.pth", val_seeds) for run, i in candidates], workers))
         for (run, i), played in zip(candidates, scored, strict=True):
             rank = (sum(e.success for e in played.episodes), -sum(e.final_error for e in played.episodes), i)

@@ -72,22 +72,22 @@ class Config:
 
 def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
-    runs = train_seeds(TASK.name, cfg.training(), cfg.seeds, Path(cfg.work_dir), cfg.jobs)
-
-    print(f"\n{cfg.test_episodes} test episodes per run (seeds 0-{cfg.test_episodes - 1}); one torch thread per run")
-    print(f"{'training':<34} {'CPU s per seed':<24} {'mean':>6} {'successes per seed':<22} {'pooled':>8}  Wilson 95%")
-    every = [run for setting_runs in runs.values() for run in setting_runs]
-    for run in every:
-        if any("cpu_seconds" not in row for row in run.rows):
-            raise ValueError(f"{run.models_dir}: trained before CPU seconds were recorded; delete {run.name}")
 
     def test(run: Run) -> Evaluation:
         env, expert = run.cfg.task_kwargs()[:2]
         return Evaluation(TASK.name, env, expert, str(run.models_dir / "best.pth"), tuple(range(cfg.test_episodes)))
 
     with Workers(cfg.jobs, 1) as workers:
+        runs = train_seeds(TASK.name, cfg.training(), cfg.seeds, Path(cfg.work_dir), workers)
+        every = [run for setting_runs in runs.values() for run in setting_runs]
+        for run in every:
+            if any("cpu_seconds" not in row for row in run.rows):
+                raise ValueError(f"{run.models_dir}: trained before CPU seconds were recorded; delete {run.name}")
         played = play_all([test(run) for run in every], workers)
         wins_of = {run.models_dir: sum(e.success for e in p.episodes) for run, p in zip(every, played, strict=True)}
+
+    print(f"\n{cfg.test_episodes} test episodes per run (seeds 0-{cfg.test_episodes - 1}); one torch thread per run")
+    print(f"{'training':<34} {'CPU s per seed':<24} {'mean':>6} {'successes per seed':<22} {'pooled':>8}  Wilson 95%")
     for name, setting_runs in runs.items():
         cpu = [sum(row["cpu_seconds"] for row in run.rows) for run in setting_runs]
         wins = [wins_of[run.models_dir] for run in setting_runs]

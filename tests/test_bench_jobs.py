@@ -1,12 +1,12 @@
 """bench.run --jobs: runs trained side by side, each in its own process, are those trained one after another."""
 
-import functools
 import io
 import json
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import torch
 
 from bench import cache, evaluation, jobs, run
 from bench.parallel_speed import numbers, run_differences
@@ -50,7 +50,8 @@ def test_a_failed_run_is_reported_with_its_log_and_the_others_are_trained(tmp_pa
     bad.folder.mkdir(parents=True)
     Path(bad.cfg.models_dir).write_text("a file where the run's models folder should be")
     with pytest.raises(jobs.TrainingError) as error:
-        jobs.train_all([bad, good], functools.partial(jobs.run_local, parallel=2, threads=1))
+        with jobs.Workers(2, threads=1) as workers:
+            jobs.train_all([bad, good], workers.train)
     message = str(error.value)
     assert "\n" not in message and message.startswith("1 of 2 training runs failed: path2d bc seed 0 (")
     assert f"log {bad.log}" in message and "FileExistsError" in message
@@ -132,3 +133,13 @@ def test_the_processes_that_trained_play_the_evaluations_and_pass_on_their_error
         with pytest.raises(jobs.WorkerDied, match=r"its process died \(signal 9\)"):
             list(evaluation.play_all([expert, expert], workers))
         assert killed.pid not in [w.process.pid for w in workers._workers]
+
+
+def test_an_evaluation_plays_with_denormals_kept_whatever_training_set():
+    tiny = torch.tensor([1e-39])  # a denormal float32: flushed to zero where training's setting holds
+    torch.set_flush_denormal(True)  # as common/dagger.py leaves a process that trained
+    try:
+        evaluation.play(evaluation.Evaluation("path2d", {}, {}, "", (0,)))
+        assert (tiny * 1.0).item() > 0
+    finally:
+        torch.set_flush_denormal(False)
