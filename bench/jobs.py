@@ -418,8 +418,9 @@ class Workers:
     """Up to `parallel` worker processes on this machine, each with `threads` torch threads, started when first needed.
 
     Where the same `Workers` trains the runs and then plays the evaluations, the processes that
-    trained play them, already warm. Use it as a context manager: leaving the block ends them,
-    whatever they are doing.
+    trained play them, already warm (with the memory a run left them: common/dagger.py hands the
+    freed heap back after every iteration). Use it as a context manager: leaving the block ends
+    them, whatever they are doing.
 
     Args:
         parallel: processes at most, at least 1.
