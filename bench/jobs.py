@@ -437,9 +437,7 @@ class Workers:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        for worker in self._workers:
-            worker.stop()
-        self._workers.clear()
+        self._drop(list(self._workers))
 
     def _start(self, wanted: int) -> list[_Worker]:
         """The processes, started up to `wanted` of them (within `parallel`)."""
