@@ -12,19 +12,23 @@ and collection episodes are drawn at or above COLLECTION_SEED, so the three neve
 from __future__ import annotations
 
 import contextlib
+import copy
 import ctypes
 import ctypes.util
 import functools
 import logging
+import math
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 import torch
+from torch import nn
 from tqdm import tqdm
 
 from common.beta import SCHEDULES, beta_schedule
@@ -34,7 +38,7 @@ from common.dataset import AggregatedDataset, DatasetError
 from common.env_pool import EnvPool
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 from common.plots import plot_learning_curve
-from common.rollout import Actor, evaluate, policy_actor, resolve_device, summarize
+from common.rollout import Actor, Episode, evaluate, policy_actor, resolve_device, summarize
 from common.run_files import (
     BEST_FILE,
     LEARNING_CURVE_FILE,
@@ -71,6 +75,11 @@ class DaggerConfig:
     )
     lr: float = arg(1e-4, "Adam learning rate")
     train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
+    train_epochs: float = arg(
+        0.0,
+        "if > 0: a warm-started iteration takes this many epochs of D's training split, at most --train-steps, "
+        "so the early iterations, whose D is small, take fewer steps (0: always --train-steps)",
+    )
     train_patience: int = arg(
         0,
         f"stop an iteration's training early once the held-out loss, measured every {PATIENCE_CHECK_EVERY} steps, "
@@ -100,7 +109,9 @@ class DaggerConfig:
         "also log every iteration's metrics to TensorBoard in DIR, one sub-folder per run (metrics.jsonl stays)",
     )
     num_envs: int = arg(
-        1, "play the validation episodes in this many env processes (about the free cores; see common/env_pool.py)"
+        1,
+        "play the validation episodes in this many env processes, while the next iteration collects and trains "
+        "(about the free cores; see common/env_pool.py)",
     )
     overwrite: bool = arg(False, "delete an existing run in models-dir and data-dir first")
     resume: bool = arg(False, "continue the run in models-dir and data-dir from its last complete iteration")
@@ -115,6 +126,7 @@ class DaggerConfig:
         check_range(self, 1, 4096, "batch_size")
         check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
         check_range(self, 0, 8, "augment_shift")
+        check_range(self, 0, 100_000, "train_epochs")
         check_range(self, 0, 1, "explore_noise")
         check_range(self, 0, 100_000, "collect_horizon", "train_patience")
         check_range(self, MIN_IMAGE_SIZE, MAX_IMAGE_SIZE, "image_size")
@@ -126,6 +138,8 @@ class DaggerConfig:
         if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
             raise ValueError(f"--device must be auto, cpu or cuda[:N], got {self.device!r}")
         beta_schedule(self.beta_schedule, self.beta_base, self.iterations)  # validates both
+        if self.retrain_epochs > 0 and self.train_epochs > 0:
+            raise ValueError("--train-epochs sets a warm start's steps; it excludes --retrain-epochs")
         if self.resume and self.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
 
@@ -285,51 +299,60 @@ def _iterate(
     rows, best = files.restore(done, policy, optimizer, dataset) if done else ([], 0)
     val_seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
     last = cfg.iterations if stop_after is None else min(stop_after, cfg.iterations)
-    for i in range(done + 1, last + 1):
-        # Every random stream restarts from (seed, i), so a resumed iteration repeats exactly.
-        rng = np.random.default_rng([cfg.seed, i])
-        torch.manual_seed(iteration_seed(cfg.seed, i))
-        generator = torch.Generator().manual_seed(iteration_seed(cfg.seed, i))
-        beta = schedule(i)
-        seconds = {}
-        cpu_start = time.process_time()
+    # With env processes, iteration i's validation plays in them, from a thread, while i + 1
+    # collects and trains, so that it costs the run little wall time. Iteration i is then saved
+    # once i + 1 has trained: a run killed in between resumes after i - 1.
+    validator = ThreadPoolExecutor(1, "validation") if pool else None
+    unsaved: list[_Unsaved] = []
+    try:
+        for i in range(done + 1, last + 1):
+            # Every random stream restarts from (seed, i), so a resumed iteration repeats exactly.
+            rng = np.random.default_rng([cfg.seed, i])
+            torch.manual_seed(iteration_seed(cfg.seed, i))
+            generator = torch.Generator().manual_seed(iteration_seed(cfg.seed, i))
+            beta = schedule(i)
+            seconds = {}
+            cpu_start = time.process_time()
 
-        with _phase(i, "collect", seconds):
-            images, labels, share = collect(
-                env,
-                expert,
-                policy_actor(policy, device),
-                beta=beta,
-                mixing=cfg.mixing,
-                steps=cfg.steps_per_iter,
-                rng=rng,
-                noise=cfg.explore_noise,
-                horizon=cfg.collect_horizon,
-            )
-            shard_digest = dataset.aggregate(i, images, labels)
-        with _phase(i, "train", seconds):
-            if cfg.retrain_epochs > 0:
-                policy = task.make_policy(**kwargs.policy)
-                optimizer = trainable(policy, device, cfg.lr, cfg.precision)
-            fit = train_policy(
-                policy,
-                optimizer,
-                dataset,
-                steps=_train_steps(cfg, len(dataset)),
-                batch_size=cfg.batch_size,
-                generator=generator,
-                device=device,
-                progress=cfg.progress,
-                shift=cfg.augment_shift,
-                patience=cfg.train_patience,
-                precision=cfg.precision,
-            )
-        with _phase(i, "evaluate", seconds):
-            act = policy_actor(policy, device)
-            scores = summarize(pool.evaluate(act, val_seeds) if pool else evaluate(env, task, act, val_seeds))
-
-        rows.append(
-            {
+            with _phase(i, "collect", seconds):
+                images, labels, share = collect(
+                    env,
+                    expert,
+                    policy_actor(policy, device),
+                    beta=beta,
+                    mixing=cfg.mixing,
+                    steps=cfg.steps_per_iter,
+                    rng=rng,
+                    noise=cfg.explore_noise,
+                    horizon=cfg.collect_horizon,
+                )
+                shard_digest = dataset.aggregate(i, images, labels)
+            with _phase(i, "train", seconds):
+                if cfg.retrain_epochs > 0:
+                    policy = task.make_policy(**kwargs.policy)
+                    optimizer = trainable(policy, device, cfg.lr, cfg.precision)
+                fit = train_policy(
+                    policy,
+                    optimizer,
+                    dataset,
+                    steps=_train_steps(cfg, len(dataset)),
+                    batch_size=cfg.batch_size,
+                    generator=generator,
+                    device=device,
+                    progress=cfg.progress,
+                    shift=cfg.augment_shift,
+                    patience=cfg.train_patience,
+                    precision=cfg.precision,
+                )
+            state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
+            optimizer_state = copy.deepcopy(optimizer.state_dict())
+            if validator is None:
+                scores: Future[tuple[dict[str, float], float]] = Future()
+                scores.set_result(_validate(i, lambda act: evaluate(env, task, act, val_seeds), policy, device))
+            else:
+                play = functools.partial(pool.evaluate, seeds=val_seeds)
+                scores = validator.submit(_validate, i, play, copy.deepcopy(policy), device)
+            row = {
                 "iteration": i,
                 "beta": beta,
                 "expert_share": share,
@@ -339,26 +362,23 @@ def _iterate(
                 "train_loss": fit["train_loss"],
                 "val_loss": fit["val_loss"],
                 "train_steps_taken": fit["steps"],
-                "val_success_rate": scores["success_rate"],
-                "val_mean_final_error": scores["mean_final_error"],
+                "val_success_rate": None,  # these two and eval_seconds come with the validation
+                "val_mean_final_error": None,
                 "collect_seconds": seconds["collect"],
                 "train_seconds": seconds["train"],
-                "eval_seconds": seconds["evaluate"],
+                "eval_seconds": None,
                 # This process's threads only (not --num-envs' env processes). Unlike the wall
                 # times it leaves out the time other work held the core, though not the slowdown
-                # of sharing its caches or its hyperthread sibling.
+                # of sharing its caches or its hyperthread sibling. With env processes it holds
+                # this iteration's collection and training and the previous one's validation.
                 "cpu_seconds": time.process_time() - cpu_start,
             }
-        )
-        log.debug("iteration %d: save", i)
-        best = files.save_iteration(policy, optimizer, kwargs, rows, best, shard_digest)
-        if board is not None:
-            for key, value in rows[-1].items():
-                if key != "iteration":
-                    board.add_scalar(key, value, i)
-            board.flush()
-        tqdm.write(format_row(rows[-1]))
-        _trim_heap()
+            unsaved.append(_Unsaved(row, state, optimizer_state, shard_digest, scores))
+            while len(unsaved) > (1 if validator and i < last else 0):
+                best = _save(unsaved.pop(0), files, kwargs, rows, best, board)
+    finally:
+        if validator is not None:
+            validator.shutdown(cancel_futures=True)
     if rows and last == cfg.iterations:
         plot_learning_curve(rows, files.models_dir / LEARNING_CURVE_FILE, title=f"DAgger on {task.name}")
         tqdm.write(
@@ -375,6 +395,55 @@ def _phase(iteration: int, name: str, seconds: dict[str, float]) -> Iterator[Non
     start = time.perf_counter()
     yield
     seconds[name] = time.perf_counter() - start
+
+
+class _Unsaved(NamedTuple):
+    """An iteration trained but not saved yet: what saving it needs, and its validation to come."""
+
+    row: dict[str, Any]
+    state: dict[str, torch.Tensor]
+    optimizer_state: dict[str, Any]
+    shard_digest: str
+    scores: Future[tuple[dict[str, float], float]]
+
+
+def _validate(
+    iteration: int, play: Callable[[Actor], list[Episode]], policy: nn.Module, device: torch.device
+) -> tuple[dict[str, float], float]:
+    """Play the validation episodes with `policy`; return their summary and the seconds they took."""
+    log.debug("iteration %d: evaluate", iteration)
+    torch.set_flush_denormal(True)  # per thread, and this may be another than training's
+    start = time.perf_counter()
+    scores = summarize(play(policy_actor(policy, device)))
+    return scores, time.perf_counter() - start
+
+
+def _save(
+    iteration: _Unsaved,
+    files: RunFiles,
+    kwargs: TaskKwargs,
+    rows: list[dict[str, Any]],
+    best: int,
+    board: SummaryWriter | None,
+) -> int:
+    """Complete an iteration's row with its validation, save the iteration and report it; return the best."""
+    scores, seconds = iteration.scores.result()
+    row = iteration.row | {
+        "val_success_rate": scores["success_rate"],
+        "val_mean_final_error": scores["mean_final_error"],
+        "eval_seconds": seconds,
+    }
+    rows.append(row)
+    log.debug("iteration %d: save", row["iteration"])
+    best = files.save_iteration(iteration.state, iteration.optimizer_state, kwargs, rows, best, iteration.shard_digest)
+    if board is not None:
+        for key, value in row.items():
+            if key != "iteration":
+                board.add_scalar(key, value, row["iteration"])
+        board.flush()
+    tqdm.write(format_row(row))
+    _trim_heap()
+    return best
 
 
 def run_name(task: Task, cfg: DaggerConfig) -> str:
@@ -395,11 +464,14 @@ def _tensorboard(task: Task, cfg: DaggerConfig, done: int) -> SummaryWriter:
 
 
 def _train_steps(cfg: DaggerConfig, dataset_size: int) -> int:
-    """Gradient steps of an iteration: fixed for a warm start, whole epochs of D's training split to retrain."""
-    if cfg.retrain_epochs == 0:
-        return cfg.train_steps
+    """Gradient steps of an iteration: whole epochs of D's training split to retrain; for a warm start
+    --train-steps, or --train-epochs' share of D's training split, at least one step and at most --train-steps."""
     n_train = int((~validation_mask(dataset_size)).sum())
-    return cfg.retrain_epochs * -(-n_train // cfg.batch_size)
+    if cfg.retrain_epochs > 0:
+        return cfg.retrain_epochs * -(-n_train // cfg.batch_size)
+    if cfg.train_epochs > 0:
+        return min(cfg.train_steps, max(1, math.ceil(cfg.train_epochs * n_train / cfg.batch_size)))
+    return cfg.train_steps
 
 
 def dagger_main(task: Task, config: type[DaggerConfig], description: str, prog: str) -> None:

@@ -11,6 +11,9 @@ a CNN's output for an image in a batch differs from its output for that image al
 bits (measured on the CPU: up to 7e-8), and a trajectory amplifies such differences. What runs in
 parallel is the env: rendering and physics, which is most of an evaluation's time on the Franka.
 
+A DAgger run (common/dagger.py) plays an iteration's validation in the pool from a thread, while
+the next iteration collects and trains in the caller's process.
+
 Collection stays serial: its episode seeds, switch coins and noise come from one random stream
 in step order, which parallel episodes would reorder.
 """

@@ -48,7 +48,7 @@ PATH_SETTINGS = ("models_dir", "data_dir")
 # Settings added after runs had been saved, each with the value that behaves as the code did
 # before it. At that value a setting is left out of a run's identity, so that the runs saved
 # before it keep theirs (and the benchmark's cache its keys).
-ADDED_SETTINGS = {"collect_horizon": 0, "train_patience": 0, "precision": "fp32"}
+ADDED_SETTINGS = {"collect_horizon": 0, "train_patience": 0, "precision": "fp32", "train_epochs": 0.0}
 
 
 class ResumeError(ValueError):
@@ -298,8 +298,8 @@ class RunFiles:
 
     def save_iteration(
         self,
-        policy: nn.Module,
-        optimizer: torch.optim.Optimizer,
+        state: dict[str, torch.Tensor],
+        optimizer_state: dict[str, Any],
         kwargs: TaskKwargs,
         rows: list[dict[str, Any]],
         best: int,
@@ -308,6 +308,8 @@ class RunFiles:
         """Write the checkpoint, best.pth, optimizer state and metrics of the iteration `rows[-1]`, then the manifest.
 
         Args:
+            state: the policy's weights after the iteration, on the CPU.
+            optimizer_state: the optimizer's state_dict after the iteration.
             shard_digest: the digest of the iteration's shard, already written.
 
         Returns:
@@ -318,7 +320,6 @@ class RunFiles:
         """
         row = rows[-1]
         i = row["iteration"]
-        state = {k: v.detach().cpu() for k, v in policy.state_dict().items()}
         if not all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point()):
             raise FloatingPointError(f"iteration {i}: the trained weights are not finite; nothing of it was saved")
         if not all(math.isfinite(row[k]) for k in ("train_loss", "val_loss")):
@@ -338,7 +339,7 @@ class RunFiles:
             best = i
             atomic_write_bytes(self.models_dir / BEST_FILE, data)
         optimizer_data = save_checkpoint(
-            self.models_dir / OPTIMIZER_FILE, task=self.task, iteration=i, optimizer=optimizer.state_dict()
+            self.models_dir / OPTIMIZER_FILE, task=self.task, iteration=i, optimizer=optimizer_state
         )
         atomic_write_bytes(self.models_dir / METRICS_FILE, "".join(map(_metrics_line, rows)).encode())
         self._digests[str(i)] = {

@@ -119,6 +119,12 @@ def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
     assert len(d) == 80
 
 
+def test_train_epochs_give_an_iteration_its_share_of_the_training_split_up_to_train_steps(tmp_path):
+    # 40 new samples per iteration, 9 of each 10 in the training split: 36, 72 and 108 samples.
+    rows = _run(_tiny_config(tmp_path, iterations=3, train_steps=10, train_epochs=2.0))
+    assert [r["train_steps_taken"] for r in rows] == [5, 9, 10]  # ceil(2 * 36 / 16), ceil(2 * 72 / 16), capped
+
+
 def test_existing_run_is_not_overwritten_silently(tmp_path):
     _run(_tiny_config(tmp_path, iterations=1))
     before = (tmp_path / "data" / "iter_001.pkl").read_bytes()

@@ -1,9 +1,13 @@
 """Episodes played in several env processes give exactly the results of one env."""
 
 import pytest
+import torch
 
+from common.checkpoint import load_checkpoint
+from common.dagger import run_dagger
 from common.env_pool import EnvPool
 from common.rollout import evaluate, expert_actor, policy_actor
+from path2d.dagger_path2d import Config
 from path2d.task import TASK as PATH2D
 
 pytestmark = pytest.mark.slow  # starts env processes
@@ -29,3 +33,46 @@ def test_pool_episodes_equal_serial_episodes(num_envs):
                 b.series,
             )
     env.close()
+
+
+def test_a_run_that_validates_in_env_processes_equals_the_run_with_one_env(tmp_path):
+    # Iteration i validates in the env processes while i + 1 trains, and is saved after it.
+    def run(num_envs):
+        cfg = Config(
+            iterations=3,
+            train_steps=15,
+            steps_per_iter=40,
+            batch_size=16,
+            val_episodes=5,
+            image_size=32,
+            num_envs=num_envs,
+            models_dir=str(tmp_path / f"{num_envs}" / "models"),
+            data_dir=str(tmp_path / f"{num_envs}" / "data"),
+            progress=False,
+            device="cpu",
+        )
+        rows = run_dagger(PATH2D, cfg)
+        return rows, tmp_path / f"{num_envs}"
+
+    (serial, one), (parallel, two) = run(1), run(2)
+    untimed = [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in serial]
+    assert untimed == [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in parallel]
+    assert len({row["val_success_rate"] for row in serial}) > 1  # the validations tell the policies apart
+    for name in ("iter_001.pkl", "iter_002.pkl", "iter_003.pkl"):
+        assert (one / "data" / name).read_bytes() == (two / "data" / name).read_bytes()
+    for name in ("model_1.pth", "model_2.pth", "model_3.pth", "best.pth", "optimizer.pth"):
+        a, b = (load_checkpoint(d / "models" / name, "path2d") for d in (one, two))
+        assert a.get("iteration") == b.get("iteration"), name
+        for key in ("state_dict", "optimizer"):
+            if key in a:
+                assert _equal(a[key], b[key]), (name, key)
+
+
+def _equal(a, b):
+    if isinstance(a, torch.Tensor):
+        return torch.equal(a, b)
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple):
+        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b, strict=True))
+    return a == b

@@ -1,4 +1,4 @@
-"""A training run killed with SIGKILL at any point loses at most the iteration in progress."""
+"""A training run killed with SIGKILL at any point loses at most the iteration in progress (and the one validating)."""
 
 import json
 import os
@@ -92,6 +92,14 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted,
     assert done >= iteration - 1  # at most the iteration in progress is lost
     out = _run_to_end(tmp_path, "--resume")
     assert f"resuming after iteration {done}" in out.stdout
+    _assert_same_run(tmp_path, uninterrupted)
+
+
+def test_a_run_killed_while_it_validates_in_env_processes_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted):
+    # Iteration 2 validates while 3 trains, and is saved after it: only iteration 1 is complete.
+    _kill_at(tmp_path, "iteration 3: train", "--num-envs", "2")
+    assert _every_file_loads(tmp_path) == 1
+    _run_to_end(tmp_path, "--resume", "--num-envs", "2")
     _assert_same_run(tmp_path, uninterrupted)
 
 
