@@ -301,7 +301,8 @@ def _iterate(
     last = cfg.iterations if stop_after is None else min(stop_after, cfg.iterations)
     # With env processes, iteration i's validation plays in them, from a thread, while i + 1
     # collects and trains, so that it costs the run little wall time. Iteration i is then saved
-    # once i + 1 has trained: a run killed in between resumes after i - 1.
+    # once i + 1 has trained: a run killed in between resumes after i - 1, as does one that an
+    # error stops before i's validation has finished.
     validator = ThreadPoolExecutor(1, "validation") if pool else None
     unsaved: list[_Unsaved] = []
     try:
@@ -347,11 +348,11 @@ def _iterate(
             state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
             optimizer_state = copy.deepcopy(optimizer.state_dict())
             if validator is None:
-                scores: Future[tuple[dict[str, float], float]] = Future()
-                scores.set_result(_validate(i, lambda act: evaluate(env, task, act, val_seeds), policy, device))
+                validation: Future[tuple[dict[str, float], float]] = Future()
+                validation.set_result(_validate(i, lambda act: evaluate(env, task, act, val_seeds), policy, device))
             else:
                 play = functools.partial(pool.evaluate, seeds=val_seeds)
-                scores = validator.submit(_validate, i, play, copy.deepcopy(policy), device)
+                validation = validator.submit(_validate, i, play, copy.deepcopy(policy), device)
             row = {
                 "iteration": i,
                 "beta": beta,
@@ -370,12 +371,24 @@ def _iterate(
                 # This process's threads only (not --num-envs' env processes). Unlike the wall
                 # times it leaves out the time other work held the core, though not the slowdown
                 # of sharing its caches or its hyperthread sibling. With env processes it holds
-                # this iteration's collection and training and the previous one's validation.
+                # this iteration's collection and training, and the part of the previous one's
+                # validation (its policy's inference) that ran meanwhile.
                 "cpu_seconds": time.process_time() - cpu_start,
             }
-            unsaved.append(_Unsaved(row, state, optimizer_state, shard_digest, scores))
+            unsaved.append(_Unsaved(row, state, optimizer_state, shard_digest, validation))
             while len(unsaved) > (1 if validator and i < last else 0):
                 best = _save(unsaved.pop(0), files, kwargs, rows, best, board)
+    except BaseException:
+        if validator is not None:
+            # Keep an iteration whose validation has finished, as one env would have saved it
+            # before the next began; only after the iterations before it are saved.
+            validator.shutdown(cancel_futures=True)
+            for pending in unsaved:
+                validation = pending.validation
+                if len(rows) != pending.row["iteration"] - 1 or validation.cancelled() or validation.exception():
+                    break
+                best = _save(pending, files, kwargs, rows, best, board)
+        raise
     finally:
         if validator is not None:
             validator.shutdown(cancel_futures=True)
@@ -404,7 +417,7 @@ class _Unsaved(NamedTuple):
     state: dict[str, torch.Tensor]
     optimizer_state: dict[str, Any]
     shard_digest: str
-    scores: Future[tuple[dict[str, float], float]]
+    validation: Future[tuple[dict[str, float], float]]  # (summary, seconds)
 
 
 def _validate(
@@ -419,7 +432,7 @@ def _validate(
 
 
 def _save(
-    iteration: _Unsaved,
+    pending: _Unsaved,
     files: RunFiles,
     kwargs: TaskKwargs,
     rows: list[dict[str, Any]],
@@ -427,15 +440,16 @@ def _save(
     board: SummaryWriter | None,
 ) -> int:
     """Complete an iteration's row with its validation, save the iteration and report it; return the best."""
-    scores, seconds = iteration.scores.result()
-    row = iteration.row | {
+    scores, seconds = pending.validation.result()
+    row = pending.row | {
         "val_success_rate": scores["success_rate"],
         "val_mean_final_error": scores["mean_final_error"],
         "eval_seconds": seconds,
     }
-    rows.append(row)
     log.debug("iteration %d: save", row["iteration"])
-    best = files.save_iteration(iteration.state, iteration.optimizer_state, kwargs, rows, best, iteration.shard_digest)
+    saved = [*rows, row]
+    best = files.save_iteration(pending.state, pending.optimizer_state, kwargs, saved, best, pending.shard_digest)
+    rows.append(row)  # only once saved: rows are the complete iterations
     if board is not None:
         for key, value in row.items():
             if key != "iteration":
