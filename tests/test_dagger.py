@@ -3,6 +3,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from tiny_run import tiny_config
 
 from common.checkpoint import load_checkpoint
 from common.dagger import collect, run_dagger
@@ -76,29 +77,12 @@ def test_a_collection_horizon_restarts_episodes_and_leaves_the_default_collectio
     assert full_resets <= 2 and short_resets == 1 + 40 // 5
 
 
-def _tiny_config(tmp_path, **overrides):
-    kw = dict(
-        iterations=2,
-        steps_per_iter=40,
-        train_steps=15,
-        batch_size=16,
-        val_episodes=2,
-        image_size=32,
-        models_dir=str(tmp_path / "models"),
-        data_dir=str(tmp_path / "data"),
-        progress=False,
-        device="cpu",
-    )
-    kw.update(overrides)
-    return Config(**kw)
-
-
 def _run(cfg):
     return run_dagger(TASK, cfg)
 
 
 def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
-    cfg = _tiny_config(tmp_path)
+    cfg = tiny_config(tmp_path)
     rows = _run(cfg)
     models, data = tmp_path / "models", tmp_path / "data"
     for name in ("model_1.pth", "model_2.pth", "best.pth", "metrics.jsonl", "run.json", "learning_curve.png"):
@@ -121,21 +105,21 @@ def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
 
 def test_train_epochs_give_an_iteration_its_share_of_the_training_split_up_to_train_steps(tmp_path):
     # 40 new samples per iteration, 9 of each 10 in the training split: 36, 72 and 108 samples.
-    rows = _run(_tiny_config(tmp_path, iterations=3, train_steps=10, train_epochs=2.0))
+    rows = _run(tiny_config(tmp_path, iterations=3, train_steps=10, train_epochs=2.0))
     assert [r["train_steps_taken"] for r in rows] == [5, 9, 10]  # ceil(2 * 36 / 16), ceil(2 * 72 / 16), capped
 
 
 def test_existing_run_is_not_overwritten_silently(tmp_path):
-    _run(_tiny_config(tmp_path, iterations=1))
+    _run(tiny_config(tmp_path, iterations=1))
     before = (tmp_path / "data" / "iter_001.pkl").read_bytes()
     with pytest.raises(FileExistsError, match="--overwrite"):
-        _run(_tiny_config(tmp_path, iterations=1))
+        _run(tiny_config(tmp_path, iterations=1))
     assert (tmp_path / "data" / "iter_001.pkl").read_bytes() == before
 
 
 def test_same_seed_gives_the_same_dataset_and_weights(tmp_path):
-    a = _run(_tiny_config(tmp_path / "a"))
-    b = _run(_tiny_config(tmp_path / "b"))
+    a = _run(tiny_config(tmp_path / "a"))
+    b = _run(tiny_config(tmp_path / "b"))
     assert [r["train_loss"] for r in a] == [r["train_loss"] for r in b]
     for i in (1, 2):
         name = f"iter_00{i}.pkl"
@@ -165,7 +149,7 @@ def test_training_configs_hand_their_settings_to_env_expert_and_policy():
 def test_tensorboard_gets_every_metric_of_every_iteration_in_a_folder_named_by_the_settings(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    rows = run_dagger(TASK, _tiny_config(tmp_path, seed=3, tensorboard=str(tmp_path / "tb")))
+    rows = run_dagger(TASK, tiny_config(tmp_path, seed=3, tensorboard=str(tmp_path / "tb")))
     (folder,) = (tmp_path / "tb").iterdir()
     # --iterations is left out: a resume with more iterations goes on in the same folder.
     expected = "path2d-steps_per_iter=40-train_steps=15-batch_size=16-val_episodes=2-image_size=32-seed=3"

@@ -4,6 +4,7 @@ import json
 
 import pytest
 import torch
+from tiny_run import tiny_config
 
 from common import dagger
 from common.checkpoint import load_checkpoint
@@ -11,7 +12,6 @@ from common.dagger import run_dagger
 from common.env_pool import EnvPool
 from common.rollout import evaluate, expert_actor, policy_actor
 from common.train import train_policy
-from path2d.dagger_path2d import Config
 from path2d.task import TASK as PATH2D
 
 pytestmark = pytest.mark.slow  # starts env processes
@@ -42,7 +42,8 @@ def test_pool_episodes_equal_serial_episodes(num_envs):
 def test_a_run_that_validates_in_env_processes_equals_the_run_with_one_env(tmp_path):
     # Iteration i validates in the env processes while i + 1 trains, and is saved after it.
     def run(num_envs):
-        return run_dagger(PATH2D, _tiny(tmp_path / f"{num_envs}", num_envs)), tmp_path / f"{num_envs}"
+        run_dir = tmp_path / f"{num_envs}"
+        return run_dagger(PATH2D, tiny_config(run_dir, iterations=3, val_episodes=5, num_envs=num_envs)), run_dir
 
     (serial, one), (parallel, two) = run(1), run(2)
     untimed = [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in serial]
@@ -56,22 +57,6 @@ def test_a_run_that_validates_in_env_processes_equals_the_run_with_one_env(tmp_p
         for key in ("state_dict", "optimizer"):
             if key in a:
                 assert _equal(a[key], b[key]), (name, key)
-
-
-def _tiny(run_dir, num_envs):
-    return Config(
-        iterations=3,
-        train_steps=15,
-        steps_per_iter=40,
-        batch_size=16,
-        val_episodes=5,
-        image_size=32,
-        num_envs=num_envs,
-        models_dir=str(run_dir / "models"),
-        data_dir=str(run_dir / "data"),
-        progress=False,
-        device="cpu",
-    )
 
 
 def _equal(a, b):
@@ -96,7 +81,7 @@ def test_an_error_in_training_keeps_the_iteration_before_it_whatever_the_env_pro
 
     monkeypatch.setattr(dagger, "train_policy", fail_the_third)
     with pytest.raises(FloatingPointError):
-        run_dagger(PATH2D, _tiny(tmp_path, num_envs))
+        run_dagger(PATH2D, tiny_config(tmp_path, iterations=3, val_episodes=5, num_envs=num_envs))
     manifest = json.loads((tmp_path / "models" / "run.json").read_text())
     assert manifest["completed_iterations"] == 2
     assert len((tmp_path / "models" / "metrics.jsonl").read_text().splitlines()) == 2
