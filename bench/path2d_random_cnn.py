@@ -64,12 +64,12 @@ def main() -> None:
     device = torch.device("cpu")
     env = Path2DEnv(layout_mode="random")
     expert = TASK.make_expert(env)
-    images, labels, _ = collect(
+    images, labels = collect(
         env, expert, None, beta=1.0, mixing="blend", steps=cfg.samples, rng=np.random.default_rng([cfg.seed, 1])
-    )
-    new_images, new_labels, _ = collect(
+    )[:2]
+    new_images, new_labels = collect(
         env, expert, None, beta=1.0, mixing="blend", steps=cfg.test_samples, rng=np.random.default_rng([cfg.seed, 2])
-    )
+    )[:2]
     print(
         f"{cfg.samples} training and {cfg.test_samples} unseen-world expert samples; "
         f"answering zero scores MSE {float((new_labels**2).mean()):.3f}"

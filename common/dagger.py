@@ -19,6 +19,7 @@ import functools
 import logging
 import math
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, fields
@@ -34,6 +35,7 @@ from tqdm import tqdm
 from common.beta import SCHEDULES, beta_schedule
 from common.checkpoint import CheckpointError
 from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range, run_script, show_log
+from common.collection import CollectionSettings, Gate, NoGate
 from common.dataset import AggregatedDataset, DatasetError
 from common.env_pool import EnvPool
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
@@ -61,8 +63,11 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
-class DaggerConfig:
-    """Settings of a DAgger run that every task shares; each task's script extends it."""
+class DaggerConfig(CollectionSettings):
+    """Settings of a DAgger run that every task shares; each task's script extends it.
+
+    The collection schemes' settings come from CollectionSettings (common/collection.py).
+    """
 
     iterations: int = arg(18, "DAgger iterations N")
     steps_per_iter: int = arg(100, "environment steps T collected per iteration")
@@ -121,6 +126,7 @@ class DaggerConfig:
     def __post_init__(self) -> None:
         check_finite(self)
         check_choices(self)
+        self.check_collection()
         check_range(self, 1, 100_000, "iterations", "steps_per_iter", "val_episodes")
         check_range(self, 1, 64, "num_envs")
         check_range(self, 1, 4096, "batch_size")
@@ -182,6 +188,17 @@ def iteration_seed(seed: int, iteration: int) -> int:
     return seed * 1_000_003 + iteration
 
 
+class Collected(NamedTuple):
+    """What one iteration's collection stored, and how it went."""
+
+    images: np.ndarray  # (n, C, H, W) uint8
+    labels: np.ndarray  # (n, A) float32: the expert's action on each image's state
+    expert_share: float  # over the env steps: the expert's weight in the executed action, 1 while it took over
+    env_steps: int  # steps played: n plus any unlabelled ones
+    takeovers: int  # times the gate handed the expert the controls (Turn.takes_over; a roll-in counts once)
+    phases: dict[str, int]  # stored samples per expert phase, for an expert with phase(info); else empty
+
+
 def collect(
     env: gym.Env,
     expert: Expert,
@@ -193,8 +210,9 @@ def collect(
     rng: np.random.Generator,
     noise: float = 0.0,
     horizon: int = 0,
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Sample `steps` steps with pi_i = beta pi* + (1 - beta) pi_hat, restarting episodes as they end.
+    gate: Gate | None = None,
+) -> Collected:
+    """Store `steps` labelled steps of pi_i = beta pi* + (1 - beta) pi_hat, restarting episodes as they end.
 
     Whoever acts, each stored label is the expert's action on the stored image's state.
 
@@ -204,7 +222,7 @@ def collect(
         act: the current policy; never called when beta >= 1 (so None will do there).
         beta: the expert's weight.
         mixing: "blend" or "switch".
-        steps: how many steps to store.
+        steps: how many labelled steps to store.
         rng: draws episode seeds, the switch coin and the noise.
         noise: if > 0, the executed action (never the label) is perturbed by Gaussian noise of
             this standard deviation relative to the action bound, so that D also holds the states
@@ -212,18 +230,23 @@ def collect(
         horizon: if > 0, an episode is restarted after this many steps even if it has not ended,
             so that the steps hold more starts and the first steps of an episode, where a
             student meets the states nearest its start, more of the data.
-
-    Returns:
-        (images, expert actions, expert share): the share is the fraction of steps the expert
-        acted (switch) or its weight in the blended action (blend).
+        gate: decides at each step whether the expert takes over from the mixture and whether
+            the step is labelled (common/collection.py); default: never, and always.
     """
-    images, labels, share = [], [], 0.0
-    obs, info = env.reset(seed=int(rng.integers(COLLECTION_SEED, 2**31 - 1)))
+    gate = gate or NoGate()
+    phase_of = getattr(expert, "phase", None)
+    images, labels, phases = [], [], Counter()
+    share, played, takeovers = 0.0, 0, 0
+
+    def reset() -> tuple[np.ndarray, dict[str, Any]]:
+        seed = int(rng.integers(COLLECTION_SEED, 2**31 - 1))
+        gate.reset(seed)
+        return env.reset(seed=seed)
+
+    obs, info = reset()
     episode_steps = 0
-    for _ in range(steps):
+    while len(images) < steps:
         a_star = expert(info)
-        images.append(obs)
-        labels.append(a_star)
         if beta >= 1.0:
             action, w = a_star, 1.0
         elif mixing == "switch":
@@ -231,15 +254,27 @@ def collect(
             action = a_star if w else act(obs, info)
         else:
             action, w = beta * a_star + (1.0 - beta) * act(obs, info), beta
+        turn = gate(action, a_star)
+        if turn.expert_acts:
+            action, w = a_star, 1.0
+        takeovers += turn.takes_over
+        if turn.labelled:
+            images.append(obs)
+            labels.append(a_star)
+            if phase_of is not None:
+                phases[phase_of(info).value] += 1
         share += w
+        played += 1
         if noise > 0:
             action = action + rng.normal(0.0, noise, size=action.shape) * env.action_space.high
         obs, _, terminated, truncated, info = env.step(action)
         episode_steps += 1
         if terminated or truncated or episode_steps == horizon:
-            obs, info = env.reset(seed=int(rng.integers(COLLECTION_SEED, 2**31 - 1)))
+            obs, info = reset()
             episode_steps = 0
-    return np.stack(images), np.stack(labels).astype(np.float32), share / steps
+    return Collected(
+        np.stack(images), np.stack(labels).astype(np.float32), share / played, played, takeovers, dict(phases)
+    )
 
 
 def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> list[dict[str, Any]]:
@@ -316,7 +351,7 @@ def _iterate(
             cpu_start = time.process_time()
 
             with _phase(i, "collect", seconds):
-                images, labels, share = collect(
+                collected = collect(
                     env,
                     expert,
                     policy_actor(policy, device),
@@ -326,8 +361,9 @@ def _iterate(
                     rng=rng,
                     noise=cfg.explore_noise,
                     horizon=cfg.collect_horizon,
+                    gate=cfg.make_gate(space.high),
                 )
-                shard_digest = dataset.aggregate(i, images, labels)
+                shard_digest = dataset.aggregate(i, collected.images, collected.labels)
             with _phase(i, "train", seconds):
                 if cfg.retrain_epochs > 0:
                     policy = task.make_policy(**kwargs.policy)
@@ -356,8 +392,11 @@ def _iterate(
             row = {
                 "iteration": i,
                 "beta": beta,
-                "expert_share": share,
-                "samples_added": len(images),
+                "expert_share": collected.expert_share,
+                "samples_added": len(collected.images),
+                "env_steps": collected.env_steps,
+                "takeovers": collected.takeovers,
+                **{f"samples_{phase}": n for phase, n in sorted(collected.phases.items())},
                 "dataset_samples": len(dataset),
                 "dataset_bytes": dataset.nbytes,
                 "train_loss": fit["train_loss"],

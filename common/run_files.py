@@ -30,6 +30,7 @@ from torch import nn
 from tqdm import tqdm
 
 from common.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from common.collection import COLLECTION_DEFAULTS
 from common.dataset import SHARD_GLOB, AggregatedDataset, digest
 from common.fileio import atomic_write_bytes
 from common.task import TaskKwargs
@@ -48,7 +49,13 @@ PATH_SETTINGS = ("models_dir", "data_dir")
 # Settings added after runs had been saved, each with the value that behaves as the code did
 # before it. At that value a setting is left out of a run's identity, so that the runs saved
 # before it keep theirs (and the benchmark's cache its keys).
-ADDED_SETTINGS = {"collect_horizon": 0, "train_patience": 0, "precision": "fp32", "train_epochs": 0.0}
+ADDED_SETTINGS = {
+    "collect_horizon": 0,
+    "train_patience": 0,
+    "precision": "fp32",
+    "train_epochs": 0.0,
+    **COLLECTION_DEFAULTS,
+}
 
 
 class ResumeError(ValueError):

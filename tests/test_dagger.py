@@ -42,7 +42,7 @@ def test_stored_image_and_label_come_from_the_same_state(mixing):
 
     images, labels, share = collect(
         env, expert, learner, beta=0.5, mixing=mixing, steps=60, rng=np.random.default_rng(0)
-    )
+    )[:3]
     # The states shown to the expert, in order: every state but the last one of an ended episode.
     queried = [(obs, info) for obs, info in env.seen if not (info["collision"] or info["success"])]
     assert len(images) == 60 and len(labels) == 60
@@ -67,9 +67,9 @@ def test_a_collection_horizon_restarts_episodes_and_leaves_the_default_collectio
     runs = {}
     for horizon in (0, 5):
         env = _CountingEnv()
-        images, _, _ = collect(
+        images = collect(
             env, expert, None, beta=1.0, mixing="blend", steps=40, rng=np.random.default_rng(3), horizon=horizon
-        )
+        ).images
         runs[horizon] = images, env.resets
     (full, full_resets), (short, short_resets) = runs[0], runs[5]
     np.testing.assert_array_equal(full[:5], short[:5])  # the same first episode up to the horizon

@@ -103,13 +103,22 @@ def test_a_run_killed_while_it_validates_in_env_processes_resumes_to_the_uninter
     _assert_same_run(tmp_path, uninterrupted)
 
 
-def test_a_killed_bf16_run_resumes_to_the_uninterrupted_result(tmp_path):
-    # bf16 keeps its policy channels-last and Adam fused: a restored optimizer must fit them.
+@pytest.mark.parametrize(
+    "settings",
+    [
+        # bf16 keeps its policy channels-last and Adam fused: a restored optimizer must fit them.
+        ("--precision", "bf16"),
+        # The gate's takeovers and the roll-in's lengths must restart with the iteration's streams.
+        ("--gate-threshold", "0.3", "--gate-hold", "3", "--rollin-steps", "8", "--no-rollin-labels"),
+    ],
+    ids=["bf16", "gated-rollin"],
+)
+def test_a_killed_run_resumes_to_the_uninterrupted_result_in_other_settings(tmp_path, settings):
     uninterrupted, killed = tmp_path / "uninterrupted", tmp_path / "killed"
-    _run_to_end(uninterrupted, "--precision", "bf16")
-    _kill_at(killed, "iteration 3: train", "--precision", "bf16")
+    _run_to_end(uninterrupted, *settings)
+    _kill_at(killed, "iteration 3: train", *settings)
     assert _every_file_loads(killed) == 2
-    _run_to_end(killed, "--precision", "bf16", "--resume")
+    _run_to_end(killed, *settings, "--resume")
     _assert_same_run(killed, uninterrupted)
 
 

@@ -1,0 +1,115 @@
+"""The collection schemes: the gated expert fires exactly past its threshold, the roll-in follows the seed."""
+
+import numpy as np
+import pytest
+
+from common.collection import DistanceGate, NoGate, RollIn, Turn, action_distance
+from common.dagger import COLLECTION_SEED, collect
+from path2d.dagger_path2d import Config
+from path2d.env import Path2DEnv
+from path2d.task import TASK
+
+BOUND = np.array([1.0, 2.0])
+
+
+def test_the_distance_is_the_largest_component_difference_in_units_of_its_bound():
+    assert action_distance(np.array([0.5, 0.0]), np.array([0.0, 0.0]), BOUND) == pytest.approx(0.5)
+    assert action_distance(np.array([0.0, -1.5]), np.array([0.0, 0.5]), BOUND) == pytest.approx(1.0)
+
+
+def test_the_gate_fires_only_past_the_threshold_and_holds_the_expert_for_its_steps():
+    gate = DistanceGate(threshold=0.5, hold=3, bound=BOUND)
+    gate.reset(0)
+    expert = np.zeros(2)
+    at, past = np.array([0.5, 0.0]), np.array([0.0, 1.01])  # distances 0.5 and 0.505
+    assert gate(at, expert) == Turn(expert_acts=False, labelled=True)
+    assert [gate(past, expert).expert_acts for _ in range(3)] == [True, True, True]
+    assert gate(at, expert).expert_acts is False, "it hands back after its hold"
+    assert gate(past, expert).expert_acts is True
+    gate.reset(1)
+    assert gate(expert, expert).expert_acts is False, "a new episode starts with the mixture"
+
+
+@pytest.mark.parametrize("threshold, fires", [(0.3, True), (0.5, False)])
+def test_under_blend_the_gate_sees_the_executed_actions_distance(threshold, fires):
+    # The student is off by 0.8 bounds; blended with beta = 0.5, the executed action is off by 0.4.
+    env = Path2DEnv(image_size=32)
+    expert = TASK.make_expert(env)
+    offset = 0.8 * env.action_space.high * np.array([1.0, 0.0])
+
+    def student(obs, info):
+        return expert(info) + offset
+
+    gate = DistanceGate(threshold, hold=1, bound=env.action_space.high)
+    run = collect(env, expert, student, beta=0.5, mixing="blend", steps=30, rng=np.random.default_rng(0), gate=gate)
+    if fires:  # hold = 1: the expert acts at every step, each step a takeover of its own
+        assert run.expert_share == 1.0 and run.takeovers == run.env_steps == 30
+    else:
+        assert run.expert_share == 0.5 and run.takeovers == 0
+
+
+def test_the_rollin_length_follows_the_episode_seed():
+    lengths = {}
+    for seed in range(40):
+        rollin = RollIn(NoGate(), max_steps=10, labelled=True)
+        rollin.reset(seed)
+        turns = [rollin(np.zeros(2), np.zeros(2)) for _ in range(12)]
+        lengths[seed] = sum(t.expert_acts for t in turns)
+        assert [t.expert_acts for t in turns] == [True] * lengths[seed] + [False] * (12 - lengths[seed])
+        rollin.reset(seed)
+        assert sum(rollin(np.zeros(2), np.zeros(2)).expert_acts for _ in range(12)) == lengths[seed]
+    assert set(lengths.values()) <= set(range(11)) and len(set(lengths.values())) > 5
+
+
+def test_an_unlabelled_rollin_stores_only_the_mixtures_steps_and_still_fills_the_iteration():
+    env = Path2DEnv(image_size=32)
+    expert = TASK.make_expert(env)
+    student_calls = []
+
+    def student(obs, info):
+        student_calls.append(obs)
+        return np.zeros(2, np.float32)
+
+    def run(labelled):
+        gate = RollIn(NoGate(), max_steps=15, labelled=labelled)
+        return collect(
+            env, expert, student, beta=0.0, mixing="blend", steps=40, rng=np.random.default_rng(2), gate=gate
+        )
+
+    labelled, unlabelled = run(True), run(False)
+    assert len(labelled.images) == len(unlabelled.images) == 40
+    assert labelled.env_steps == 40 and unlabelled.env_steps > 40
+    assert unlabelled.takeovers >= 1 and 0 < unlabelled.expert_share < 1
+    # Both runs play the same episodes: the unlabelled one stores the first from the roll-in's end on.
+    first = RollIn(NoGate(), max_steps=15, labelled=False)
+    first.reset(int(np.random.default_rng(2).integers(COLLECTION_SEED, 2**31 - 1)))
+    assert first.length > 0
+    np.testing.assert_array_equal(unlabelled.images[0], labelled.images[first.length])
+
+
+def test_settings_at_their_defaults_collect_exactly_as_without_a_gate():
+    env = Path2DEnv(image_size=32)
+    expert = TASK.make_expert(env)
+    gate = Config().make_gate(env.action_space.high)
+    assert isinstance(gate, NoGate)
+
+    def student(obs, info):
+        return np.array([1.0, -1.0], np.float32)
+
+    plain = collect(env, expert, student, beta=0.5, mixing="switch", steps=50, rng=np.random.default_rng(5))
+    gated = collect(env, expert, student, beta=0.5, mixing="switch", steps=50, rng=np.random.default_rng(5), gate=gate)
+    np.testing.assert_array_equal(plain.images, gated.images)
+    np.testing.assert_array_equal(plain.labels, gated.labels)
+
+
+@pytest.mark.parametrize(
+    "settings, message",
+    [
+        ({"gate_threshold": -0.1}, "--gate-threshold"),
+        ({"gate_hold": 0}, "--gate-hold"),
+        ({"rollin_steps": -1}, "--rollin-steps"),
+    ],
+)
+def test_bad_collection_settings_name_their_flag(settings, message):
+    with pytest.raises(ValueError, match=message):
+        Config(**settings)
