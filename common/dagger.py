@@ -12,16 +12,11 @@ and collection episodes are drawn at or above COLLECTION_SEED, so the three neve
 from __future__ import annotations
 
 import contextlib
-import copy
-import ctypes
-import ctypes.util
-import functools
 import logging
 import math
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
+from collections.abc import Iterator
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -29,7 +24,6 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 import torch
-from torch import nn
 from tqdm import tqdm
 
 from common.beta import SCHEDULES, beta_schedule
@@ -40,7 +34,8 @@ from common.dataset import AggregatedDataset, DatasetError
 from common.env_pool import EnvPool
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 from common.plots import plot_learning_curve
-from common.rollout import Actor, Episode, evaluate, policy_actor, resolve_device, summarize
+from common.process import release_memory, tune_thread
+from common.rollout import Actor, policy_actor, resolve_device
 from common.run_files import (
     BEST_FILE,
     LEARNING_CURVE_FILE,
@@ -51,6 +46,7 @@ from common.run_files import (
 )
 from common.task import Expert, Task, TaskKwargs
 from common.train import PATIENCE_CHECK_EVERY, PRECISIONS, train_policy, trainable, validation_mask
+from common.validation import BackgroundValidator, Trained, Validator
 
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
@@ -156,25 +152,6 @@ class DaggerConfig(CollectionSettings):
         each task's Config adds its own settings.
         """
         return TaskKwargs(env={"image_size": self.image_size}, expert={}, policy={"image_size": self.image_size})
-
-
-def _trim_heap() -> None:
-    """Hand the memory freed during an iteration back to the OS (glibc only; a no-op elsewhere).
-
-    glibc keeps freed heap memory for reuse, and the large short-lived buffers of an iteration
-    (checkpoints, validation batches) fragment it, so the process grew several times faster than
-    D. bench/path2d_memory.py prints peak RSS against dataset size. It changes the process's
-    footprint only, nothing that code can observe.
-    """
-    libc = _libc()
-    if libc is not None and hasattr(libc, "malloc_trim"):
-        libc.malloc_trim(0)
-
-
-@functools.cache
-def _libc() -> ctypes.CDLL | None:
-    name = ctypes.util.find_library("c")  # runs ldconfig: once per process
-    return ctypes.CDLL(name) if name else None
 
 
 def check_test_episodes(*episodes: int) -> None:
@@ -287,150 +264,75 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
             that `--resume` continues exactly as if it had not stopped; the learning curve and the
             closing line come when the last iteration is done.
     """
-    device = resolve_device(cfg.device)
-    kwargs = cfg.task_kwargs()
-    with contextlib.ExitStack() as cleanup:
-        # The env is built before any file is written, so that bad env settings leave nothing behind.
-        env = task.make_env(**kwargs.env)
-        cleanup.callback(env.close)
-        expert = task.make_expert(env, **kwargs.expert)
-        files = RunFiles(task.name, cfg)
-        done = files.open()
-        cleanup.callback(files.close)
-        pool = EnvPool(task, kwargs.env, cfg.num_envs) if cfg.num_envs > 1 else None
-        if pool is not None:
-            cleanup.callback(pool.close)
-        board = _tensorboard(task, cfg, done) if cfg.tensorboard else None
-        if board is not None:
-            cleanup.callback(board.close)
-        return _iterate(task, cfg, kwargs, files, done, env, pool, board, expert, device, stop_after)
-
-
-def _iterate(
-    task: Task,
-    cfg: DaggerConfig,
-    kwargs: TaskKwargs,
-    files: RunFiles,
-    done: int,
-    env: gym.Env,
-    pool: EnvPool | None,
-    board: SummaryWriter | None,
-    expert: Expert,
-    device: torch.device,
-    stop_after: int | None,
-) -> list[dict[str, Any]]:
-    """DAgger's iterations after the `done` complete ones, in a run whose files are open."""
-    torch.manual_seed(cfg.seed)
-    # Results depend on it, so it is set here, where every run (script, bench or test) passes:
-    # denormal activations early in training slow CPU kernels several-fold.
-    torch.set_flush_denormal(True)
-    schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
-    policy = task.make_policy(**kwargs.policy)
-    optimizer = trainable(policy, device, cfg.lr, cfg.precision)
-    space = env.action_space
-    dataset = AggregatedDataset(
-        files.data_dir, task.name, env.observation_space.shape, space.shape[0], files.run_id, (space.low, space.high)
-    )
-    rows, best = files.restore(done, policy, optimizer, dataset) if done else ([], 0)
-    val_seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
+    device, kwargs = resolve_device(cfg.device), cfg.task_kwargs()
     last = cfg.iterations if stop_after is None else min(stop_after, cfg.iterations)
-    # With env processes, iteration i's validation plays in them, from a thread, while i + 1
-    # collects and trains, so that it costs the run little wall time. Iteration i is then saved
-    # once i + 1 has trained: a run killed in between resumes after i - 1, as does one that an
-    # error stops before i's validation has finished.
-    validator = ThreadPoolExecutor(1, "validation") if pool else None
-    unsaved: list[_Unsaved] = []
-    try:
-        for i in range(done + 1, last + 1):
-            # Every random stream restarts from (seed, i), so a resumed iteration repeats exactly.
-            rng = np.random.default_rng([cfg.seed, i])
-            torch.manual_seed(iteration_seed(cfg.seed, i))
-            generator = torch.Generator().manual_seed(iteration_seed(cfg.seed, i))
-            beta = schedule(i)
-            seconds = {}
-            cpu_start = time.process_time()
-
-            with _phase(i, "collect", seconds):
-                collected = collect(
-                    env,
-                    expert,
-                    policy_actor(policy, device),
-                    beta=beta,
-                    mixing=cfg.mixing,
-                    steps=cfg.steps_per_iter,
-                    rng=rng,
-                    noise=cfg.explore_noise,
-                    horizon=cfg.collect_horizon,
-                    gate=cfg.make_gate(space.high),
-                )
-                shard_digest = dataset.aggregate(i, collected.images, collected.labels)
-            with _phase(i, "train", seconds):
-                if cfg.retrain_epochs > 0:
-                    policy = task.make_policy(**kwargs.policy)
-                    optimizer = trainable(policy, device, cfg.lr, cfg.precision)
-                fit = train_policy(
-                    policy,
-                    optimizer,
-                    dataset,
-                    steps=_train_steps(cfg, len(dataset)),
-                    batch_size=cfg.batch_size,
-                    generator=generator,
-                    device=device,
-                    progress=cfg.progress,
-                    shift=cfg.augment_shift,
-                    patience=cfg.train_patience,
-                    precision=cfg.precision,
-                )
-            state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
-            optimizer_state = copy.deepcopy(optimizer.state_dict())
-            if validator is None:
-                validation: Future[tuple[dict[str, float], float]] = Future()
-                validation.set_result(_validate(i, lambda act: evaluate(env, task, act, val_seeds), policy, device))
-            else:
-                play = functools.partial(pool.evaluate, seeds=val_seeds)
-                validation = validator.submit(_validate, i, play, copy.deepcopy(policy), device)
-            row = {
-                "iteration": i,
-                "beta": beta,
-                "expert_share": collected.expert_share,
-                "samples_added": len(collected.images),
-                "env_steps": collected.env_steps,
-                "takeovers": collected.takeovers,
-                **{f"samples_{phase}": n for phase, n in sorted(collected.phases.items())},
-                "dataset_samples": len(dataset),
-                "dataset_bytes": dataset.nbytes,
-                "train_loss": fit["train_loss"],
-                "val_loss": fit["val_loss"],
-                "train_steps_taken": fit["steps"],
-                "val_success_rate": None,  # these two and eval_seconds come with the validation
-                "val_mean_final_error": None,
-                "collect_seconds": seconds["collect"],
-                "train_seconds": seconds["train"],
-                "eval_seconds": None,
-                # This process's threads only (not --num-envs' env processes). Unlike the wall
-                # times it leaves out the time other work held the core, though not the slowdown
-                # of sharing its caches or its hyperthread sibling. With env processes it holds
-                # this iteration's collection and training, and the part of the previous one's
-                # validation (its policy's inference) that ran meanwhile.
-                "cpu_seconds": time.process_time() - cpu_start,
-            }
-            unsaved.append(_Unsaved(row, state, optimizer_state, shard_digest, validation))
-            while len(unsaved) > (1 if validator and i < last else 0):
-                best = _save(unsaved.pop(0), files, kwargs, rows, best, board)
-    except BaseException:
-        if validator is not None:
-            # Keep an iteration whose validation has finished, as one env would have saved it
-            # before the next began; only after the iterations before it are saved.
-            validator.shutdown(cancel_futures=True)
-            for pending in unsaved:
-                validation = pending.validation
-                if len(rows) != pending.row["iteration"] - 1 or validation.cancelled() or validation.exception():
+    with contextlib.ExitStack() as run:
+        # The env is built before any file is written, so that bad env settings leave nothing behind.
+        env, expert, files, done, validator, board = _open_run(task, cfg, kwargs, device, run)
+        torch.manual_seed(cfg.seed)
+        tune_thread()
+        schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
+        policy = task.make_policy(**kwargs.policy)
+        optimizer = trainable(policy, device, cfg.lr, cfg.precision)
+        dataset = AggregatedDataset(
+            files.data_dir,
+            task.name,
+            env.observation_space.shape,
+            env.action_space.shape[0],
+            files.run_id,
+            (env.action_space.low, env.action_space.high),
+        )
+        rows, best = files.restore(done, policy, optimizer, dataset) if done else ([], 0)
+        try:
+            for i in range(done + 1, last + 1):
+                # Every random stream restarts from (seed, i), so a resumed iteration repeats exactly.
+                rng = np.random.default_rng([cfg.seed, i])
+                torch.manual_seed(iteration_seed(cfg.seed, i))
+                generator = torch.Generator().manual_seed(iteration_seed(cfg.seed, i))
+                beta, seconds, cpu_start = schedule(i), {}, time.process_time()
+                with _phase(i, "collect", seconds):
+                    collected = collect(
+                        env,
+                        expert,
+                        policy_actor(policy, device),
+                        beta=beta,
+                        mixing=cfg.mixing,
+                        steps=cfg.steps_per_iter,
+                        rng=rng,
+                        noise=cfg.explore_noise,
+                        horizon=cfg.collect_horizon,
+                        gate=cfg.make_gate(env.action_space.high),
+                    )
+                    shard_digest = dataset.aggregate(i, collected.images, collected.labels)
+                with _phase(i, "train", seconds):
+                    if cfg.retrain_epochs > 0:
+                        policy = task.make_policy(**kwargs.policy)
+                        optimizer = trainable(policy, device, cfg.lr, cfg.precision)
+                    fit = train_policy(
+                        policy,
+                        optimizer,
+                        dataset,
+                        steps=_train_steps(cfg, len(dataset)),
+                        batch_size=cfg.batch_size,
+                        generator=generator,
+                        device=device,
+                        progress=cfg.progress,
+                        shift=cfg.augment_shift,
+                        patience=cfg.train_patience,
+                        precision=cfg.precision,
+                    )
+                row = _row(i, beta, collected, dataset, fit, seconds, time.process_time() - cpu_start)
+                validator.submit(row, policy, optimizer, shard_digest)
+                for trained in validator.ready(last=i == last):
+                    best = _save(trained, files, kwargs, rows, best, board)
+        except BaseException:
+            # Keep each iteration whose validation finished, as one env would have saved it before
+            # the next began; only after the iterations before it are saved.
+            for trained in validator.salvage():
+                if len(rows) != trained.iteration - 1:
                     break
-                best = _save(pending, files, kwargs, rows, best, board)
-        raise
-    finally:
-        if validator is not None:
-            validator.shutdown(cancel_futures=True)
+                best = _save(trained, files, kwargs, rows, best, board)
+            raise
     if rows and last == cfg.iterations:
         plot_learning_curve(rows, files.models_dir / LEARNING_CURVE_FILE, title=f"DAgger on {task.name}")
         tqdm.write(
@@ -438,6 +340,71 @@ def _iterate(
             f"{rows[best - 1]['val_success_rate']:.2f}), saved as {files.models_dir / BEST_FILE}"
         )
     return rows
+
+
+def _open_run(
+    task: Task, cfg: DaggerConfig, kwargs: TaskKwargs, device: torch.device, run: contextlib.ExitStack
+) -> tuple[gym.Env, Expert, RunFiles, int, Validator, SummaryWriter | None]:
+    """Build the env and expert, open the run's files and start its validator, each closed when `run` ends.
+
+    Returns:
+        (env, expert, files, the iterations already complete, validator, TensorBoard writer or None).
+    """
+    env = task.make_env(**kwargs.env)
+    run.callback(env.close)
+    expert = task.make_expert(env, **kwargs.expert)
+    files = RunFiles(task.name, cfg)
+    done = files.open()
+    run.callback(files.close)
+    seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
+    if cfg.num_envs > 1:
+        pool = EnvPool(task, kwargs.env, cfg.num_envs)
+        run.callback(pool.close)
+        validator: Validator = BackgroundValidator(pool, seeds, device)
+    else:
+        validator = Validator(env, task, seeds, device)
+    run.callback(validator.close)
+    board = _tensorboard(task, cfg, done) if cfg.tensorboard else None
+    if board is not None:
+        run.callback(board.close)
+    return env, expert, files, done, validator, board
+
+
+def _row(
+    iteration: int,
+    beta: float,
+    collected: Collected,
+    dataset: AggregatedDataset,
+    fit: dict[str, Any],
+    seconds: dict[str, float],
+    cpu_seconds: float,
+) -> dict[str, Any]:
+    """An iteration's metrics row, before its validation."""
+    return {
+        "iteration": iteration,
+        "beta": beta,
+        "expert_share": collected.expert_share,
+        "samples_added": len(collected.images),
+        "env_steps": collected.env_steps,
+        "takeovers": collected.takeovers,
+        **{f"samples_{phase}": n for phase, n in sorted(collected.phases.items())},
+        "dataset_samples": len(dataset),
+        "dataset_bytes": dataset.nbytes,
+        "train_loss": fit["train_loss"],
+        "val_loss": fit["val_loss"],
+        "train_steps_taken": fit["steps"],
+        "val_success_rate": None,  # these two and eval_seconds come with the validation
+        "val_mean_final_error": None,
+        "collect_seconds": seconds["collect"],
+        "train_seconds": seconds["train"],
+        "eval_seconds": None,
+        # This process's threads only (not --num-envs' env processes). Unlike the wall times it
+        # leaves out the time other work held the core, though not the slowdown of sharing its
+        # caches or its hyperthread sibling. With env processes it holds this iteration's
+        # collection and training, and the part of the previous one's validation (its policy's
+        # inference) that ran meanwhile.
+        "cpu_seconds": cpu_seconds,
+    }
 
 
 @contextlib.contextmanager
@@ -449,29 +416,8 @@ def _phase(iteration: int, name: str, seconds: dict[str, float]) -> Iterator[Non
     seconds[name] = time.perf_counter() - start
 
 
-class _Unsaved(NamedTuple):
-    """An iteration trained but not saved yet: what saving it needs, and its validation to come."""
-
-    row: dict[str, Any]
-    state: dict[str, torch.Tensor]
-    optimizer_state: dict[str, Any]
-    shard_digest: str
-    validation: Future[tuple[dict[str, float], float]]  # (summary, seconds)
-
-
-def _validate(
-    iteration: int, play: Callable[[Actor], list[Episode]], policy: nn.Module, device: torch.device
-) -> tuple[dict[str, float], float]:
-    """Play the validation episodes with `policy`; return their summary and the seconds they took."""
-    log.debug("iteration %d: evaluate", iteration)
-    torch.set_flush_denormal(True)  # per thread, and this may be another than training's
-    start = time.perf_counter()
-    scores = summarize(play(policy_actor(policy, device)))
-    return scores, time.perf_counter() - start
-
-
 def _save(
-    pending: _Unsaved,
+    trained: Trained,
     files: RunFiles,
     kwargs: TaskKwargs,
     rows: list[dict[str, Any]],
@@ -479,15 +425,15 @@ def _save(
     board: SummaryWriter | None,
 ) -> int:
     """Complete an iteration's row with its validation, save the iteration and report it; return the best."""
-    scores, seconds = pending.validation.result()
-    row = pending.row | {
+    scores, seconds = trained.validation.result()
+    row = trained.row | {
         "val_success_rate": scores["success_rate"],
         "val_mean_final_error": scores["mean_final_error"],
         "eval_seconds": seconds,
     }
     log.debug("iteration %d: save", row["iteration"])
     saved = [*rows, row]
-    best = files.save_iteration(pending.state, pending.optimizer_state, kwargs, saved, best, pending.shard_digest)
+    best = files.save_iteration(trained.state, trained.optimizer_state, kwargs, saved, best, trained.shard_digest)
     rows.append(row)  # only once saved: rows are the complete iterations
     if board is not None:
         for key, value in row.items():
@@ -495,7 +441,7 @@ def _save(
                 board.add_scalar(key, value, row["iteration"])
         board.flush()
     tqdm.write(format_row(row))
-    _trim_heap()
+    release_memory()
     return best
 
 

@@ -1,0 +1,58 @@
+"""The process-level settings a training run makes, each in one place with its reason.
+
+Nothing here runs at import: a run calls these when it starts, so importing any module of the
+project leaves the process as it was.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import functools
+
+import torch
+
+# glibc's mallopt parameters (malloc.h).
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+# Larger than any buffer of a training step (a minibatch, an activation, a gradient), so that they
+# come from the heap and are reused step after step, instead of being mapped, faulted in page by
+# page and unmapped again every time: that cost a path2d run about a fifth of its wall time.
+_MMAP_THRESHOLD = 64 << 20
+# Free memory at the heap's top is kept up to this much between steps, for the same reason; the
+# trim after each iteration (release_memory) still hands the iteration's leftovers back.
+_TRIM_THRESHOLD = 128 << 20
+
+
+def tune_thread() -> None:
+    """Flush denormal floats to zero in this thread: denormal activations early in training slow CPU
+    kernels several-fold. Results depend on it, so every thread that trains or validates sets it."""
+    torch.set_flush_denormal(True)
+
+
+def keep_heap() -> None:
+    """Let glibc keep and reuse the memory of a step's large buffers (see _MMAP_THRESHOLD; glibc only).
+
+    It changes where memory comes from, never a computed value.
+    """
+    libc = _libc()
+    if libc is not None and hasattr(libc, "mallopt"):
+        libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
+        libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)
+
+
+def release_memory() -> None:
+    """Hand the memory freed during an iteration back to the OS (glibc only; a no-op elsewhere).
+
+    The large short-lived buffers of an iteration (checkpoints, validation batches) fragment the
+    heap, and a process that never trimmed grew several times faster than D.
+    """
+    libc = _libc()
+    if libc is not None and hasattr(libc, "malloc_trim"):
+        libc.malloc_trim(0)
+
+
+@functools.cache
+def _libc() -> ctypes.CDLL | None:
+    name = ctypes.util.find_library("c")  # runs ldconfig: once per process
+    return ctypes.CDLL(name) if name else None
