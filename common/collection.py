@@ -26,6 +26,12 @@ import numpy as np
 
 from common.cli import arg, check_range
 
+EXPERTS = ("privileged", "human")
+
+
+class StopCollection(Exception):
+    """Raised by a gate to end a collection early (a person quit); what was labelled so far is kept."""
+
 
 class Turn(NamedTuple):
     """What happens at one collection step."""
@@ -134,12 +140,22 @@ class CollectionSettings:
         0, "expert roll-in: the expert drives each collection episode's first 0..N steps, N drawn per episode (0: off)"
     )
     rollin_labels: bool = arg(True, "expert roll-in: label the roll-in's steps too")
+    expert: str = arg(
+        "privileged",
+        "who labels: the task's privileged expert, or a person at the keys in a window, who takes over by "
+        "holding space and labels only the steps they drive (HG-DAgger; common/human.py)",
+        choices=EXPERTS,
+    )
+    fps: float = arg(10.0, "--expert human: steps per second of the window, a pace a person can follow")
 
     def check_collection(self) -> None:
-        """Raise ValueError naming the flag of a setting out of range."""
+        """Raise ValueError naming the flag of a setting out of range, or of schemes that exclude each other."""
         check_range(self, 0, 2, "gate_threshold")
         check_range(self, 1, 10_000, "gate_hold")
         check_range(self, 0, 10_000, "rollin_steps")
+        check_range(self, 0.5, 240, "fps")
+        if self.expert == "human" and (self.gate_threshold or self.rollin_steps):
+            raise ValueError("--expert human is its own gate: it excludes --gate-threshold and --rollin-steps")
 
     def make_gate(self, bound: np.ndarray) -> Gate:
         """The gate these settings describe, for an action space with upper bound `bound`."""
@@ -148,4 +164,10 @@ class CollectionSettings:
 
 
 # At these values a run collects as before the schemes existed; they stay out of its identity.
-COLLECTION_DEFAULTS = {"gate_threshold": 0.0, "gate_hold": 5, "rollin_steps": 0, "rollin_labels": True}
+COLLECTION_DEFAULTS = {
+    "gate_threshold": 0.0,
+    "gate_hold": 5,
+    "rollin_steps": 0,
+    "rollin_labels": True,
+    "expert": "privileged",
+}

@@ -16,7 +16,7 @@ import logging
 import math
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -29,12 +29,13 @@ from tqdm import tqdm
 from common.beta import SCHEDULES, beta_schedule
 from common.checkpoint import CheckpointError
 from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range, run_script, show_log
-from common.collection import CollectionSettings, Gate, NoGate
+from common.collection import CollectionSettings, Gate, NoGate, StopCollection
 from common.dataset import AggregatedDataset, DatasetError
 from common.env_pool import EnvPool
+from common.human import PersonGate, open_window
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 from common.plots import plot_learning_curve
-from common.process import release_memory, tune_thread
+from common.process import keep_heap, release_memory, tune_thread
 from common.rollout import Actor, policy_actor, resolve_device
 from common.run_files import (
     BEST_FILE,
@@ -174,6 +175,7 @@ class Collected(NamedTuple):
     env_steps: int  # steps played: n plus any unlabelled ones
     takeovers: int  # times the gate handed the expert the controls (Turn.takes_over; a roll-in counts once)
     phases: dict[str, int]  # stored samples per expert phase, for an expert with phase(info); else empty
+    stopped: bool  # the gate ended the collection before `steps` labels (StopCollection)
 
 
 def collect(
@@ -221,7 +223,7 @@ def collect(
         return env.reset(seed=seed)
 
     obs, info = reset()
-    episode_steps = 0
+    episode_steps, stopped = 0, False
     while len(images) < steps:
         a_star = expert(info)
         if beta >= 1.0:
@@ -231,7 +233,11 @@ def collect(
             action = a_star if w else act(obs, info)
         else:
             action, w = beta * a_star + (1.0 - beta) * act(obs, info), beta
-        turn = gate(action, a_star)
+        try:
+            turn = gate(action, a_star)
+        except StopCollection:
+            stopped = True
+            break
         if turn.expert_acts:
             action, w = a_star, 1.0
         takeovers += turn.takes_over
@@ -249,8 +255,15 @@ def collect(
         if terminated or truncated or episode_steps == horizon:
             obs, info = reset()
             episode_steps = 0
+    shape, width = env.observation_space.shape, env.action_space.shape
     return Collected(
-        np.stack(images), np.stack(labels).astype(np.float32), share / played, played, takeovers, dict(phases)
+        np.stack(images) if images else np.empty((0, *shape), np.uint8),
+        np.stack(labels).astype(np.float32) if labels else np.empty((0, *width), np.float32),
+        share / max(played, 1),
+        played,
+        takeovers,
+        dict(phases),
+        stopped,
     )
 
 
@@ -268,9 +281,10 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
     last = cfg.iterations if stop_after is None else min(stop_after, cfg.iterations)
     with contextlib.ExitStack() as run:
         # The env is built before any file is written, so that bad env settings leave nothing behind.
-        env, expert, files, done, validator, board = _open_run(task, cfg, kwargs, device, run)
+        env, teacher, files, done, validator, board = _open_run(task, cfg, kwargs, device, run)
         torch.manual_seed(cfg.seed)
         tune_thread()
+        keep_heap()
         schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
         policy = task.make_policy(**kwargs.policy)
         optimizer = trainable(policy, device, cfg.lr, cfg.precision)
@@ -291,9 +305,10 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                 generator = torch.Generator().manual_seed(iteration_seed(cfg.seed, i))
                 beta, seconds, cpu_start = schedule(i), {}, time.process_time()
                 with _phase(i, "collect", seconds):
+                    teacher.begin(i)
                     collected = collect(
-                        env,
-                        expert,
+                        teacher.env,
+                        teacher.expert,
                         policy_actor(policy, device),
                         beta=beta,
                         mixing=cfg.mixing,
@@ -301,8 +316,10 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                         rng=rng,
                         noise=cfg.explore_noise,
                         horizon=cfg.collect_horizon,
-                        gate=cfg.make_gate(env.action_space.high),
+                        gate=teacher.gate,
                     )
+                    if not len(collected.images):
+                        break  # a person quit before labelling anything in this iteration
                     shard_digest = dataset.aggregate(i, collected.images, collected.labels)
                 with _phase(i, "train", seconds):
                     if cfg.retrain_epochs > 0:
@@ -323,8 +340,10 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                     )
                 row = _row(i, beta, collected, dataset, fit, seconds, time.process_time() - cpu_start)
                 validator.submit(row, policy, optimizer, shard_digest)
-                for trained in validator.ready(last=i == last):
+                for trained in validator.ready(last=i == last or collected.stopped):
                     best = _save(trained, files, kwargs, rows, best, board)
+                if collected.stopped:
+                    break
         except BaseException:
             # Keep each iteration whose validation finished, as one env would have saved it before
             # the next began; only after the iterations before it are saved.
@@ -333,7 +352,9 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                     break
                 best = _save(trained, files, kwargs, rows, best, board)
             raise
-    if rows and last == cfg.iterations:
+    if rows and len(rows) < last:
+        tqdm.write(f"stopped after iteration {len(rows)}, as the person asked; --resume continues the run")
+    elif rows and last == cfg.iterations:
         plot_learning_curve(rows, files.models_dir / LEARNING_CURVE_FILE, title=f"DAgger on {task.name}")
         tqdm.write(
             f"done: {len(rows)} iterations; best is iteration {best} (validation success "
@@ -342,20 +363,39 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
     return rows
 
 
+class Teacher(NamedTuple):
+    """Where a run collects and who labels: the task's expert in the run's env, or a person in a window."""
+
+    env: gym.Env
+    expert: Expert
+    gate: Gate
+    begin: Callable[[int], None]  # called as each iteration's collection starts, with its number
+
+
 def _open_run(
     task: Task, cfg: DaggerConfig, kwargs: TaskKwargs, device: torch.device, run: contextlib.ExitStack
-) -> tuple[gym.Env, Expert, RunFiles, int, Validator, SummaryWriter | None]:
-    """Build the env and expert, open the run's files and start its validator, each closed when `run` ends.
+) -> tuple[gym.Env, Teacher, RunFiles, int, Validator, SummaryWriter | None]:
+    """Build the env and the teacher, open the run's files and start its validator, each closed when `run` ends.
 
     Returns:
-        (env, expert, files, the iterations already complete, validator, TensorBoard writer or None).
+        (env, teacher, files, the iterations already complete, validator, TensorBoard writer or None).
     """
     env = task.make_env(**kwargs.env)
     run.callback(env.close)
-    expert = task.make_expert(env, **kwargs.expert)
+    if cfg.expert == "human":
+        if task.teaching is None:
+            raise ValueError(f"--expert human: the task {task.name} declares no keys to teach it with")
+        window = open_window(task.make_env, kwargs.env, task.teaching, cfg.fps)
+        run.callback(window.close)
+        teacher = Teacher(window, window.label, PersonGate(window), window.begin)
+    else:
+        expert = task.make_expert(env, **kwargs.expert)
+        teacher = Teacher(env, expert, cfg.make_gate(env.action_space.high), lambda iteration: None)
     files = RunFiles(task.name, cfg)
     done = files.open()
     run.callback(files.close)
+    if done and cfg.expert == "human":
+        tqdm.write("its labels came from a person: the iterations to come depend on them, not on --seed alone")
     seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
     if cfg.num_envs > 1:
         pool = EnvPool(task, kwargs.env, cfg.num_envs)
@@ -367,7 +407,7 @@ def _open_run(
     board = _tensorboard(task, cfg, done) if cfg.tensorboard else None
     if board is not None:
         run.callback(board.close)
-    return env, expert, files, done, validator, board
+    return env, teacher, files, done, validator, board
 
 
 def _row(

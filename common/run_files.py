@@ -43,7 +43,17 @@ LEARNING_CURVE_FILE = "learning_curve.png"
 LOCK_FILE = ".run.lock"
 MANIFEST_FORMAT = "dagger-run/2"
 # Settings a resumed run may change: they alter neither the data nor the weights.
-RESUME_MAY_CHANGE = ("iterations", "resume", "overwrite", "progress", "device", "verbose", "num_envs", "tensorboard")
+RESUME_MAY_CHANGE = (
+    "iterations",
+    "resume",
+    "overwrite",
+    "progress",
+    "device",
+    "verbose",
+    "num_envs",
+    "tensorboard",
+    "fps",
+)
 # Where the run is, not what it is: a run moved as a whole is the same run.
 PATH_SETTINGS = ("models_dir", "data_dir")
 # Settings added after runs had been saved, each with the value that behaves as the code did

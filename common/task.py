@@ -31,6 +31,8 @@ import gymnasium as gym
 import numpy as np
 from torch import nn
 
+from common.human import Teaching
+
 Expert = Callable[[dict[str, Any]], np.ndarray]
 """An expert maps the privileged state in an env's `info` to the action it would take."""
 
@@ -55,6 +57,7 @@ class Task:
         final_error: info of an episode's last step -> the task's error (e.g. distance to goal).
         error_series: info of one step -> named distances plotted against time in replay.
         success_distance: the error at or below which an episode succeeds, drawn on plots.
+        teaching: how a person watches and steers the task (`--expert human`), or None.
     """
 
     name: str
@@ -64,3 +67,4 @@ class Task:
     final_error: Callable[[dict[str, Any]], float]
     error_series: Callable[[dict[str, Any]], dict[str, float]]
     success_distance: float
+    teaching: Teaching | None = None

@@ -1,0 +1,223 @@
+"""A person as the expert: human-gated DAgger (HG-DAgger, Kelly et al. 2019) in a pygame window.
+
+The student drives. The person watches the world in a window and takes over by holding the
+takeover key (space; on path2d also a mouse button); while they hold it they steer with the
+task's keys, and when they let go the student drives again. As in HG-DAgger, the labels are the
+person's actions during takeovers: a person gives no label for the steps the student drives
+alone. So a person is two pieces of the collection (common/collection.py): `PersonGate`, the
+gate ("a key is held"), and `TeachingWindow.label`, the labeller ("the keys").
+
+    Esc or Q   quit: the iteration ends here and keeps what was labelled; the run stays resumable
+    P          pause and resume
+
+pygame's dummy video driver runs the window headless, so a scripted person can post key events
+(`TeachingWindow.before_step`); the window tracks the keys from the events, never from
+pygame.key.get_pressed(), which that driver does not feed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from common.collection import StopCollection, Turn
+
+WINDOW_SIDE = 512  # pixels of the world view: large enough to drive by
+PANEL_WIDTH = 224  # the policy's image and the status beside it
+TAKEOVER_KEYS = ("space",)
+
+
+@dataclass
+class Controls:
+    """What the person is doing with the keyboard and the mouse, tracked from pygame's events.
+
+    Attributes:
+        held: names of the keys held down (pygame.key.name: "space", "up", "w", ...).
+        pressed: keys that went down since the last step, for toggles such as the gripper.
+        pointer: where the mouse is over the world view, as fractions (x, y) of its side, or None.
+        dragging: a mouse button is held over the world view.
+    """
+
+    held: set[str] = field(default_factory=set)
+    pressed: set[str] = field(default_factory=set)
+    pointer: tuple[float, float] | None = None
+    dragging: bool = False
+
+    @property
+    def taking_over(self) -> bool:
+        return self.dragging or any(key in self.held for key in TAKEOVER_KEYS)
+
+
+@dataclass(frozen=True)
+class Teaching:
+    """What a task tells the window: how to watch its world and how the keys steer it.
+
+    Attributes:
+        env_kwargs: added to the env's kwargs for the window's env (e.g. an overview camera);
+            render_mode="rgb_array" is always added.
+        steer: (controls, info) -> the action the person gives, inside the action space.
+        keys_help: one line per key, shown in the window.
+    """
+
+    env_kwargs: dict[str, Any]
+    steer: Callable[[Controls, dict[str, Any]], np.ndarray]
+    keys_help: tuple[str, ...]
+
+
+def display_problem() -> str | None:
+    """Why no window can open here, or None: a person needs a display, whatever SDL's video driver."""
+    from common.display import check_env_args
+
+    try:
+        check_env_args(["human"], "human", 64, ("DISPLAY", "WAYLAND_DISPLAY"))
+    except RuntimeError as e:
+        return str(e).replace("render_mode='human'", "--expert human")
+    return None
+
+
+class TeachingWindow(gym.Wrapper):
+    """The collection env, shown to a person in a window at `fps` steps per second.
+
+    Args:
+        env: the task's env with render_mode="rgb_array" (its render() is the world view).
+        teaching: the task's keys.
+        fps: steps per second, a pace a person can follow.
+    """
+
+    def __init__(self, env: gym.Env, teaching: Teaching, fps: float) -> None:
+        super().__init__(env)
+        import pygame  # only a window needs it
+
+        self.pygame, self.teaching, self.fps = pygame, teaching, fps
+        self.controls = Controls()
+        self.status: dict[str, Any] = {"iteration": 0}
+        self.before_step: Callable[[TeachingWindow, dict[str, Any]], None] | None = None
+        self.quit = self.paused = False
+        self.steps = self.takeovers = self.labels = 0
+        self.driver = "student"
+        self.obs: np.ndarray | None = None
+        pygame.display.init()
+        pygame.font.init()
+        self.screen = pygame.display.set_mode((WINDOW_SIDE + PANEL_WIDTH, WINDOW_SIDE))
+        pygame.display.set_caption("Teach the policy: hold space to take over")
+        self.font = pygame.font.Font(None, 22)
+        self.clock = pygame.time.Clock()
+
+    def begin(self, iteration: int) -> None:
+        """Start the collection of `iteration`: its step and label counts start from zero."""
+        self.status["iteration"] = iteration
+        self.steps = self.labels = 0
+
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        self.obs, info = self.env.reset(**kwargs)
+        return self.obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        self.obs, reward, terminated, truncated, info = self.env.step(action)
+        self.steps += 1
+        return self.obs, reward, terminated, truncated, info
+
+    def label(self, info: dict[str, Any]) -> np.ndarray:
+        """The person's action at this state: read the keys, draw the window, keep the pace."""
+        if self.before_step is not None:
+            self.before_step(self, info)
+        self.controls.pressed.clear()
+        self._poll()
+        while self.paused and not self.quit:
+            self._draw()
+            self.clock.tick(self.fps)
+            self._poll()
+        self.driver = "person" if self.controls.taking_over else "student"
+        self._draw()
+        self.clock.tick(self.fps)
+        return np.asarray(self.teaching.steer(self.controls, info), dtype=np.float32)
+
+    def _poll(self) -> None:
+        pg = self.pygame
+        for event in pg.event.get():
+            if event.type == pg.QUIT:
+                self.quit = True
+            elif event.type == pg.KEYDOWN:
+                name = pg.key.name(event.key)
+                if name in ("escape", "q"):
+                    self.quit = True
+                elif name == "p":
+                    self.paused = not self.paused
+                self.controls.held.add(name)
+                self.controls.pressed.add(name)
+            elif event.type == pg.KEYUP:
+                self.controls.held.discard(pg.key.name(event.key))
+            elif event.type in (pg.MOUSEMOTION, pg.MOUSEBUTTONDOWN, pg.MOUSEBUTTONUP):
+                x, y = event.pos
+                inside = x < WINDOW_SIDE and y < WINDOW_SIDE
+                self.controls.pointer = (x / WINDOW_SIDE, y / WINDOW_SIDE) if inside else None
+                if event.type == pg.MOUSEBUTTONDOWN:
+                    self.controls.dragging = inside
+                elif event.type == pg.MOUSEBUTTONUP:
+                    self.controls.dragging = False
+
+    def _draw(self) -> None:
+        pg = self.pygame
+        self.screen.fill((32, 32, 32))
+        world = np.ascontiguousarray(self.env.render())
+        surface = pg.surfarray.make_surface(world.transpose(1, 0, 2))
+        self.screen.blit(pg.transform.smoothscale(surface, (WINDOW_SIDE, WINDOW_SIDE)), (0, 0))
+        if self.obs is not None:  # the policy's image, gray (1, H, W), four times larger
+            gray = np.repeat(self.obs[0][:, :, None], 3, axis=2)
+            small = pg.surfarray.make_surface(np.ascontiguousarray(gray.transpose(1, 0, 2)))
+            self.screen.blit(pg.transform.scale(small, (PANEL_WIDTH - 32, PANEL_WIDTH - 32)), (WINDOW_SIDE + 16, 16))
+        colour = (255, 160, 64) if self.driver == "person" else (160, 220, 160)
+        lines = [
+            ("PAUSED" if self.paused else f"driving: {self.driver}", colour),
+            (f"iteration {self.status['iteration']}", None),
+            (f"step {self.steps}", None),
+            (f"takeovers {self.takeovers}", None),
+            (f"labels {self.labels}", None),
+            ("", None),
+            *((line, (180, 180, 180)) for line in self.teaching.keys_help),
+            ("P pause, Esc quit", (180, 180, 180)),
+        ]
+        y = PANEL_WIDTH
+        for text, fg in lines:
+            self.screen.blit(self.font.render(text, True, fg or (230, 230, 230)), (WINDOW_SIDE + 16, y))
+            y += 20
+        pg.display.flip()
+
+    def close(self) -> None:
+        self.pygame.display.quit()
+        super().close()
+
+
+class PersonGate:
+    """The person acts while holding the takeover key and labels the steps their keys drove; a quit ends collection."""
+
+    def __init__(self, window: TeachingWindow) -> None:
+        self.window = window
+        self.was_taking_over = False
+
+    def reset(self, seed: int) -> None:
+        self.was_taking_over = False
+
+    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
+        if self.window.quit:
+            raise StopCollection("the person quit")
+        held = self.window.controls.taking_over
+        # With beta = 1 (behaviour cloning), or a switch coin that chose the expert, the proposed
+        # action is the person's own: they drive, and the step is theirs to label.
+        labelled = held or bool(np.array_equal(proposed, expert_action))
+        turn = Turn(expert_acts=held, labelled=labelled, takes_over=held and not self.was_taking_over)
+        self.was_taking_over = held
+        self.window.takeovers += turn.takes_over
+        self.window.labels += labelled
+        return turn
+
+
+def open_window(
+    make_env: Callable[..., gym.Env], env_kwargs: dict[str, Any], teaching: Teaching, fps: float
+) -> TeachingWindow:
+    """The collection env of a person-taught run: the task's env with its teaching view, in a window."""
+    return TeachingWindow(make_env(**env_kwargs, **teaching.env_kwargs, render_mode="rgb_array"), teaching, fps)
