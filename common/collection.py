@@ -26,7 +26,7 @@ import numpy as np
 
 from common.cli import arg, check_range
 
-EXPERTS = ("privileged", "human")
+EXPERTS = ("privileged", "human", "scripted")
 
 
 class StopCollection(Exception):
@@ -142,20 +142,31 @@ class CollectionSettings:
     rollin_labels: bool = arg(True, "expert roll-in: label the roll-in's steps too")
     expert: str = arg(
         "privileged",
-        "who labels: the task's privileged expert, or a person at the keys in a window, who takes over by "
-        "holding space and labels only the steps they drive (HG-DAgger; common/human.py)",
+        "who labels: the task's privileged expert; a person at the keys in a window, who takes over by "
+        "holding space and labels only the steps they drive (HG-DAgger; common/human.py); or scripted: that "
+        "window driven by a script pressing the keys nearest the expert's action (headless without a display)",
         choices=EXPERTS,
     )
-    fps: float = arg(10.0, "--expert human: steps per second of the window, a pace a person can follow")
+    fps: float = arg(
+        10.0, "--expert human or scripted: steps per second of the window, a pace a person can follow (0: unpaced)"
+    )
 
     def check_collection(self) -> None:
         """Raise ValueError naming the flag of a setting out of range, or of schemes that exclude each other."""
         check_range(self, 0, 2, "gate_threshold")
         check_range(self, 1, 10_000, "gate_hold")
         check_range(self, 0, 10_000, "rollin_steps")
-        check_range(self, 0.5, 240, "fps")
-        if self.expert == "human" and (self.gate_threshold or self.rollin_steps):
-            raise ValueError("--expert human is its own gate: it excludes --gate-threshold and --rollin-steps")
+        check_range(self, 0, 1000, "fps")
+        if self.expert == "privileged":
+            return
+        if self.gate_threshold or self.rollin_steps:
+            raise ValueError(f"--expert {self.expert} is its own gate: it excludes --gate-threshold and --rollin-steps")
+        schedule, base = getattr(self, "beta_schedule", "constant"), getattr(self, "beta_base", 0.0)
+        if schedule != "constant" or base not in (0.0, 1.0):
+            raise ValueError(
+                f"--expert {self.expert}: a person drives alone or not at all; use --beta-schedule constant with "
+                "--beta-base 0 (the student drives and the person takes over) or 1 (the person demonstrates)"
+            )
 
     def make_gate(self, bound: np.ndarray) -> Gate:
         """The gate these settings describe, for an action space with upper bound `bound`."""

@@ -32,7 +32,7 @@ from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range
 from common.collection import CollectionSettings, Gate, NoGate, StopCollection
 from common.dataset import AggregatedDataset, DatasetError
 from common.env_pool import EnvPool
-from common.human import PersonGate, open_window
+from common.human import PersonGate, ScriptedPerson, display_problem, open_window
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 from common.plots import plot_learning_curve
 from common.process import keep_heap, release_memory, tune_thread
@@ -382,11 +382,13 @@ def _open_run(
     """
     env = task.make_env(**kwargs.env)
     run.callback(env.close)
-    if cfg.expert == "human":
+    if cfg.expert != "privileged":
         if task.teaching is None:
-            raise ValueError(f"--expert human: the task {task.name} declares no keys to teach it with")
-        window = open_window(task.make_env, kwargs.env, task.teaching, cfg.fps)
+            raise ValueError(f"--expert {cfg.expert}: the task {task.name} declares no keys to teach it with")
+        window = open_window(task.make_env, kwargs.env, task.teaching, cfg.fps, headless=cfg.expert == "scripted")
         run.callback(window.close)
+        if cfg.expert == "scripted":
+            window.before_step = ScriptedPerson(task.make_expert(window.env, **kwargs.expert))
         teacher = Teacher(window, window.label, PersonGate(window), window.begin)
     else:
         expert = task.make_expert(env, **kwargs.expert)
@@ -394,7 +396,7 @@ def _open_run(
     files = RunFiles(task.name, cfg)
     done = files.open()
     run.callback(files.close)
-    if done and cfg.expert == "human":
+    if done and cfg.expert != "privileged":
         tqdm.write("its labels came from a person: the iterations to come depend on them, not on --seed alone")
     seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
     if cfg.num_envs > 1:
@@ -525,6 +527,9 @@ def dagger_main(task: Task, config: type[DaggerConfig], description: str, prog: 
 
     def train(cfg: DaggerConfig) -> None:
         show_log(cfg.verbose)
+        problem = display_problem() if cfg.expert == "human" else None
+        if problem:
+            raise ValueError(problem)  # before anything is written
         run_dagger(task, cfg)
 
     errors = (DatasetError, CheckpointError, ValueError, OSError, RunLockedError, FloatingPointError)

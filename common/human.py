@@ -17,6 +17,7 @@ pygame.key.get_pressed(), which that driver does not feed.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,7 +25,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from common.collection import StopCollection, Turn
+from common.collection import StopCollection, Turn, action_distance
 
 WINDOW_SIDE = 512  # pixels of the world view: large enough to drive by
 PANEL_WIDTH = 224  # the policy's image and the status beside it
@@ -37,13 +38,14 @@ class Controls:
 
     Attributes:
         held: names of the keys held down (pygame.key.name: "space", "up", "w", ...).
-        pressed: keys that went down since the last step, for toggles such as the gripper.
+        pressed: keys that went down since the last step.
         pointer: where the mouse is over the world view, as fractions (x, y) of its side, or None.
         dragging: a mouse button is held over the world view.
     """
 
     held: set[str] = field(default_factory=set)
     pressed: set[str] = field(default_factory=set)
+    toggled: set[str] = field(default_factory=set)  # keys pressed an odd number of times this episode
     pointer: tuple[float, float] | None = None
     dragging: bool = False
 
@@ -59,12 +61,16 @@ class Teaching:
     Attributes:
         env_kwargs: added to the env's kwargs for the window's env (e.g. an overview camera);
             render_mode="rgb_array" is always added.
-        steer: (controls, info) -> the action the person gives, inside the action space.
+        steer: (controls, info, bound) -> the action the person gives, inside the action space
+            whose upper bound is `bound`.
+        keys_for: (action, controls, bound) -> the keys to hold, and those to press once, that
+            steer nearest to `action`: what a scripted person presses (ScriptedPerson).
         keys_help: one line per key, shown in the window.
     """
 
     env_kwargs: dict[str, Any]
-    steer: Callable[[Controls, dict[str, Any]], np.ndarray]
+    steer: Callable[[Controls, dict[str, Any], np.ndarray], np.ndarray]
+    keys_for: Callable[[np.ndarray, Controls, np.ndarray], tuple[set[str], set[str]]]
     keys_help: tuple[str, ...]
 
 
@@ -100,6 +106,7 @@ class TeachingWindow(gym.Wrapper):
         self.steps = self.takeovers = self.labels = 0
         self.driver = "student"
         self.obs: np.ndarray | None = None
+        self.last_action: np.ndarray | None = None  # executed at the last step; None after a reset
         pygame.display.init()
         pygame.font.init()
         self.screen = pygame.display.set_mode((WINDOW_SIDE + PANEL_WIDTH, WINDOW_SIDE))
@@ -114,9 +121,12 @@ class TeachingWindow(gym.Wrapper):
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         self.obs, info = self.env.reset(**kwargs)
+        self.controls.toggled.clear()
+        self.last_action = None
         return self.obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        self.last_action = np.asarray(action)
         self.obs, reward, terminated, truncated, info = self.env.step(action)
         self.steps += 1
         return self.obs, reward, terminated, truncated, info
@@ -129,12 +139,12 @@ class TeachingWindow(gym.Wrapper):
         self._poll()
         while self.paused and not self.quit:
             self._draw()
-            self.clock.tick(self.fps)
+            self.clock.tick(30)
             self._poll()
         self.driver = "person" if self.controls.taking_over else "student"
         self._draw()
         self.clock.tick(self.fps)
-        return np.asarray(self.teaching.steer(self.controls, info), dtype=np.float32)
+        return np.asarray(self.teaching.steer(self.controls, info, self.action_space.high), dtype=np.float32)
 
     def _poll(self) -> None:
         pg = self.pygame
@@ -149,6 +159,7 @@ class TeachingWindow(gym.Wrapper):
                     self.paused = not self.paused
                 self.controls.held.add(name)
                 self.controls.pressed.add(name)
+                self.controls.toggled ^= {name}
             elif event.type == pg.KEYUP:
                 self.controls.held.discard(pg.key.name(event.key))
             elif event.type in (pg.MOUSEMOTION, pg.MOUSEBUTTONDOWN, pg.MOUSEBUTTONUP):
@@ -200,7 +211,7 @@ class PersonGate:
         self.was_taking_over = False
 
     def reset(self, seed: int) -> None:
-        self.was_taking_over = False
+        pass  # a key held across a new episode is still the same takeover
 
     def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
         if self.window.quit:
@@ -217,7 +228,66 @@ class PersonGate:
 
 
 def open_window(
-    make_env: Callable[..., gym.Env], env_kwargs: dict[str, Any], teaching: Teaching, fps: float
+    make_env: Callable[..., gym.Env], env_kwargs: dict[str, Any], teaching: Teaching, fps: float, headless: bool
 ) -> TeachingWindow:
-    """The collection env of a person-taught run: the task's env with its teaching view, in a window."""
+    """The collection env of a person-taught run: the task's env with its teaching view, in a window.
+
+    Args:
+        headless: without a display, draw the window with SDL's dummy driver (for a scripted person).
+    """
+    if headless and display_problem() is not None:
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     return TeachingWindow(make_env(**env_kwargs, **teaching.env_kwargs, render_mode="rgb_array"), teaching, fps)
+
+
+class ScriptedPerson:
+    """A stand-in for a person, for tests and for trying the window: it posts the key events a person would.
+
+    Whenever the student drives off course, it holds the takeover key and the keys nearest to
+    the privileged expert's action for `hold` steps, then lets go. Off course: the action executed
+    at the last step differs from the expert's at the state before it by more than `tolerance`
+    in some component, in units of its bound (common/collection.py's action_distance).
+
+    Args:
+        expert: the task's privileged expert.
+        tolerance: how far off course the student may drive before the script takes over.
+        hold: steps of each takeover.
+        quit_after: post Esc once this many steps are played (0: never).
+    """
+
+    def __init__(self, expert: Callable[[dict[str, Any]], np.ndarray], tolerance: float = 0.5, hold: int = 5,
+                 quit_after: int = 0) -> None:  # fmt: skip
+        self.expert, self.tolerance, self.hold, self.quit_after = expert, tolerance, hold, quit_after
+        self.left = self.played = 0
+        self.wanted: np.ndarray | None = None  # the expert's action at the last state
+        self.held: set[str] = set()
+
+    def __call__(self, window: TeachingWindow, info: dict[str, Any]) -> None:
+        """Post this step's key events into `window`'s queue (TeachingWindow.before_step)."""
+        bound = window.action_space.high
+        executed = window.last_action
+        if self.left == 0 and self.wanted is not None and executed is not None:
+            if action_distance(executed, self.wanted, bound) > self.tolerance:
+                self.left = self.hold
+        self.wanted = self.expert(info)
+        hold, press = window.teaching.keys_for(self.wanted, window.controls, bound)
+        hold = {*TAKEOVER_KEYS, *hold} if self.left > 0 else set()
+        self.left = max(0, self.left - 1)
+        self.played += 1
+        if self.quit_after and self.played >= self.quit_after:
+            press = press | {"escape"}
+        for name in self.held - hold:
+            self._post(window, "KEYUP", name)
+        for name in hold - self.held:
+            self._post(window, "KEYDOWN", name)
+        if not hold:
+            press &= {"escape"}  # the toggles are the script's only while it drives
+        for name in press:
+            self._post(window, "KEYDOWN", name)
+            self._post(window, "KEYUP", name)
+        self.held = hold
+
+    @staticmethod
+    def _post(window: TeachingWindow, kind: str, name: str) -> None:
+        pg = window.pygame
+        pg.event.post(pg.event.Event(getattr(pg, kind), key=pg.key.key_code(name)))

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
+from common.human import Controls, Teaching
 from common.task import Task
 from path2d.env import Path2DEnv
 from path2d.expert import APFExpert
+from path2d.layout import WORLD_SIZE
 from path2d.model import build_policy
 
 
@@ -14,6 +18,49 @@ def make_expert(env: Path2DEnv, **kwargs: Any) -> APFExpert:
     """The APF expert for `env`'s speed and robot size; it reads the layout off each state's info."""
     return APFExpert(env.layout, max_speed=env.max_speed, robot_radius=env.robot_radius, **kwargs)
 
+
+# Arrow keys or WASD: the direction of the velocity; y points down, as in the world.
+DIRECTIONS = {"right": (1, 0), "left": (-1, 0), "down": (0, 1), "up": (0, -1)}
+DIRECTIONS |= {"d": (1, 0), "a": (-1, 0), "s": (0, 1), "w": (0, -1)}
+# From +x towards +y, in eighths of a turn (y down, so "down" is +y).
+EIGHT_WAYS = (
+    {"right"},
+    {"right", "down"},
+    {"down"},
+    {"left", "down"},
+    {"left"},
+    {"left", "up"},
+    {"up"},
+    {"right", "up"},
+)
+
+
+def steer(controls: Controls, info: dict[str, Any], bound: np.ndarray) -> np.ndarray:
+    """Full speed in the direction of the keys held, or towards the mouse while a button is held."""
+    speed = float(bound[0])
+    if controls.dragging and controls.pointer is not None:
+        move = np.array(controls.pointer) * WORLD_SIZE - info["robot"]
+        gap = float(np.linalg.norm(move))
+        return move * min(1.0, speed / gap) if gap > 0 else np.zeros(2)  # slower within a step of it
+    move = np.sum([DIRECTIONS[key] for key in controls.held if key in DIRECTIONS] or [(0, 0)], axis=0)
+    norm = float(np.linalg.norm(move))
+    return move / norm * speed if norm else np.zeros(2)
+
+
+def keys_for(action: np.ndarray, controls: Controls, bound: np.ndarray) -> tuple[set[str], set[str]]:
+    """The arrow keys of the one of eight directions nearest to `action`; none for a near standstill."""
+    if np.linalg.norm(action) < 0.25 * float(bound[0]):
+        return set(), set()
+    eighth = round(float(np.arctan2(action[1], action[0])) / (np.pi / 4)) % 8
+    return set(EIGHT_WAYS[eighth]), set()
+
+
+TEACHING = Teaching(
+    env_kwargs={},
+    steer=steer,
+    keys_for=keys_for,
+    keys_help=("hold space: take over", "arrows or WASD: steer", "or hold a mouse button:", "  drive to the pointer"),
+)
 
 TASK = Task(
     name="path2d",
@@ -23,4 +70,5 @@ TASK = Task(
     final_error=lambda info: info["distance"],
     error_series=lambda info: {"distance to goal": info["distance"]},
     success_distance=10.0,
+    teaching=TEACHING,
 )

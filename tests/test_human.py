@@ -1,0 +1,116 @@
+"""A person as the expert, played by scripts posting key events through SDL's dummy driver."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tiny_run import tiny_config
+
+import common.dagger as dagger
+from common.dagger import collect, run_dagger
+from common.human import PersonGate, ScriptedPerson, TeachingWindow, open_window
+from franka_pick import task as franka
+from path2d.env import Path2DEnv
+from path2d.task import TASK, TEACHING
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class KeyScript:
+    """Holds space and the right arrow during the steps in `held`; presses Esc at step `quit_at`."""
+
+    def __init__(self, held, quit_at=None):
+        self.held, self.quit_at, self.down = set(held), quit_at, False
+
+    def __call__(self, window, info):
+        pg = window.pygame
+        step = window.steps
+        if step == self.quit_at:
+            pg.event.post(pg.event.Event(pg.KEYDOWN, key=pg.K_ESCAPE))
+        want = step in self.held
+        for key in (pg.K_SPACE, pg.K_RIGHT) if want != self.down else ():
+            pg.event.post(pg.event.Event(pg.KEYDOWN if want else pg.KEYUP, key=key))
+        self.down = want
+
+
+def _window(script):
+    window = TeachingWindow(Path2DEnv(image_size=32, render_mode="rgb_array"), TEACHING, fps=0)
+    window.before_step = script
+    return window
+
+
+def _student(obs, info):
+    return np.array([0.0, -1.0], np.float32)
+
+
+def test_the_person_acts_and_labels_exactly_while_holding_the_takeover_key():
+    held = [*range(3, 8), *range(15, 19)]
+    window = _window(KeyScript(held))
+    try:
+        run = collect(
+            window, window.label, _student, beta=0.0, mixing="blend", steps=9,
+            rng=np.random.default_rng(0), gate=PersonGate(window),
+        )  # fmt: skip
+    finally:
+        window.close()
+    assert run.takeovers == 2 and run.env_steps == 19 and not run.stopped
+    np.testing.assert_array_equal(run.labels, np.tile([4.0, 0.0], (9, 1)))  # full speed to the right
+    assert run.expert_share == pytest.approx(9 / 19)
+
+
+def test_a_quit_ends_the_collection_and_keeps_what_was_labelled():
+    window = _window(KeyScript(range(2, 5), quit_at=10))
+    try:
+        run = collect(
+            window, window.label, _student, beta=0.0, mixing="blend", steps=50,
+            rng=np.random.default_rng(0), gate=PersonGate(window),
+        )  # fmt: skip
+    finally:
+        window.close()
+    assert run.stopped and len(run.images) == 3 and run.takeovers == 1
+
+
+def test_a_run_taught_by_a_quitting_person_saves_the_iteration_and_resumes(tmp_path, monkeypatch):
+    def scripted(quit_after):
+        def make(*args, **kwargs):
+            window = open_window(*args, **kwargs)
+            window.before_step = ScriptedPerson(TASK.make_expert(window.env), quit_after=quit_after)
+            return window
+
+        return make
+
+    settings = dict(expert="human", beta_schedule="constant", beta_base=0.0, fps=0.0, iterations=3)
+    monkeypatch.setattr(dagger, "open_window", scripted(quit_after=60))  # in the second iteration
+    rows = run_dagger(TASK, tiny_config(tmp_path, **settings))
+    assert [r["iteration"] for r in rows] == [1, 2]
+    assert rows[0]["samples_added"] == 40 and 0 < rows[1]["samples_added"] < 40, "what was labelled is kept"
+    monkeypatch.setattr(dagger, "open_window", scripted(quit_after=0))
+    rows = run_dagger(TASK, tiny_config(tmp_path, resume=True, **settings))
+    assert [r["iteration"] for r in rows] == [1, 2, 3] and rows[2]["samples_added"] == 40
+    assert all(r["takeovers"] > 0 for r in rows)
+    manifest = json.loads((tmp_path / "models" / "run.json").read_text())
+    assert manifest["config"]["expert"] == "human" and manifest["completed_iterations"] == 3
+
+
+def test_without_a_display_human_teaching_ends_with_one_line_and_writes_nothing(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    command = [sys.executable, "-m", "path2d.dagger_path2d", "--expert", "human", "--beta-schedule", "constant",
+               "--beta-base", "0", "--models-dir", str(tmp_path / "m"), "--data-dir", str(tmp_path / "d")]  # fmt: skip
+    out = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "--expert human" in out.stderr
+    assert "display" in out.stderr and not any(tmp_path.iterdir())
+
+
+def test_the_franka_keys_nearest_an_action_steer_along_it():
+    controls = franka.Controls()
+    for action in ([1.0, 0.0, -0.5, -1.0], [0.0, -0.7, 0.7, 1.0], [-0.6, 0.6, 0.0, -1.0]):
+        action = np.array(action)
+        hold, press = franka.keys_for(action, controls, np.ones(4))
+        controls.held, controls.toggled = hold, controls.toggled ^ press
+        steered = franka.steer(controls, {}, np.ones(4))
+        assert np.dot(steered[:3], action[:3]) > 0.5 * np.linalg.norm(action[:3])
+        assert np.sign(steered[3]) == np.sign(action[3])
