@@ -41,10 +41,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from bench import figures
+from bench.cache import Run
 from bench.jobs import TrainingError, Workers, changed_settings, train_seeds, usable_cores
 from bench.probes import Probe
+from bench.report import read_results
 from bench.run import METHODS
-from bench.stats import wilson_interval
+from bench.stats import pool_curves, wilson_interval
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
 from common.dagger import check_test_episodes
@@ -56,6 +59,9 @@ from franka_pick.env import MAX_EE_STEP, PUSH_STEPS
 from franka_pick.task import TASK
 
 PROG = "python -m bench.franka_push"
+# As bench.run's defaults (--curve-every, --curve-episodes), so the curves can be drawn together.
+CURVE_EVERY, CURVE_EPISODES = 3, 50
+COMMITTED_RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results" / "results.json"
 
 
 @dataclass
@@ -70,6 +76,12 @@ class Config:
     work_dir: str = arg("data/bench", "cache of training runs, one folder per run (shared with bench.run)")
     jobs: int = arg(0, f"training runs at once, one thread each (0: the usable cores, here {usable_cores()})")
     json: str = arg("", "also write every number to this JSON file")
+    curves: str = arg(
+        "",
+        "also draw test success against expert labels into this PNG: every 3rd iteration's model and the last, "
+        "on test episodes 0-49, unpushed, as bench.run scores its curves; beside them, bench.run's committed "
+        "curves (docs/results/results.json) of the methods not trained here",
+    )
 
     def __post_init__(self) -> None:
         check_minimum(self, 1, "seeds", "test_episodes")
@@ -101,11 +113,12 @@ class PushTest:
         self.expert = evaluate(self.env, TASK, probe, seeds)
         self.expert_images, self.expert_labels = np.stack(probe.images), np.stack(probe.labels)
 
-    def score(self, policy: torch.nn.Module) -> dict[str, Any]:
-        """Successes of `policy`, and its MSE to the expert on its own states and on the expert's."""
+    def score(self, policy: torch.nn.Module, episodes: int | None = None) -> dict[str, Any]:
+        """Successes of `policy` on the first `episodes` test episodes (default: all), and its MSE to the
+        expert on its own states and on the expert's (of all)."""
         device = torch.device("cpu")
         probe = Probe(policy_actor(policy, device), self.labeller)
-        successes = sum(e.success for e in evaluate(self.env, TASK, probe, self.seeds))
+        successes = sum(e.success for e in evaluate(self.env, TASK, probe, self.seeds[:episodes]))
         with torch.no_grad():
             policy.eval()
             images = self.expert_images
@@ -122,6 +135,37 @@ def pooled(successes: list[int], episodes: int) -> str:
     k, n = sum(successes), episodes * len(successes)
     low, high = wilson_interval(k, n)
     return f"{k}/{n} ({k / n:.1%}, {low:.1%}-{high:.1%})"
+
+
+def label_curves(runs: dict[str, list[Run]], test: PushTest, path: Path) -> dict[str, list[dict[str, Any]]]:
+    """Each method's pooled success against expert labels, drawn into `path` with bench.run's other methods."""
+    curves = {}
+    for method, method_runs in runs.items():
+        per_seed = []
+        for run in method_runs:
+            iterations = sorted({*range(1, run.cfg.iterations + 1, CURVE_EVERY), run.cfg.iterations})
+            per_seed.append([curve_point(run, i, test) for i in iterations])
+        curves[method] = pool_curves(per_seed)
+    committed = read_results(COMMITTED_RESULTS)["tasks"].get(TASK.name, {}).get("curves", {})
+    shown = {m: rows for m, rows in committed.items() if isinstance(rows, list) and m not in curves} | curves
+    print(f"\nlabel curves, success rate at each count of expert labels ({CURVE_EPISODES} episodes per seed):")
+    for method, rows in shown.items():
+        print(f"{method:<14} " + " ".join(f"{r['expert_labels']}:{r['success_rate']:.2f}" for r in rows))
+    figures.plot_label_curve(shown, path, f"{TASK.name}: {', '.join(curves)} here, the others from bench.run")
+    return curves
+
+
+def curve_point(run: Run, iteration: int, test: PushTest) -> dict[str, Any]:
+    """`run`'s model of `iteration` on the curve episodes, as bench.run's curve rows."""
+    scores = test.score(load_policy(run.models_dir / f"model_{iteration}.pth", TASK)[0], CURVE_EPISODES)
+    return {
+        "iteration": iteration,
+        "expert_labels": run.rows[iteration - 1]["dataset_samples"],
+        "successes": scores["successes"],
+        "episodes": CURVE_EPISODES,
+        "mse_own_states": scores["mse_own_states"],
+        "mse_expert_states": scores["mse_expert_states"],
+    }
 
 
 def main() -> None:
@@ -169,6 +213,8 @@ def main() -> None:
                 f"{method:<12} {name:<16} {' '.join(f'{w}/{cfg.test_episodes}' for w in wins):<24} "
                 f"{pooled(wins, cfg.test_episodes):<28} {own:.4f} / {theirs:.4f}"
             )
+    if cfg.curves:
+        result["curves"] = label_curves(runs, pushes["unpushed"], Path(cfg.curves))
     for episodes in pushes.values():
         episodes.env.close()
     if cfg.json:
