@@ -16,7 +16,8 @@ import signal
 import sys
 from pathlib import Path
 
-signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C while the imports load ends quietly; main() takes over
+if __name__ == "__main__":  # run as a script, not imported: Ctrl-C while the imports load ends quietly
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # main() takes over
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
