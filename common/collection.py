@@ -20,6 +20,7 @@ step is labelled. A person at the keys is another gate of the same shape.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -147,6 +148,12 @@ class CollectionSettings:
         "window driven by a script pressing the keys nearest the expert's action (headless without a display)",
         choices=EXPERTS,
     )
+    demos: str = arg(
+        "",
+        "a shard of demonstrations taken as iteration 1's data instead of collecting it, e.g. a person's "
+        "(--expert human --beta-base 1 writes DATA_DIR/iter_001.pkl); its SHA-256, not its path, joins the run's "
+        "identity",
+    )
     fps: float = arg(
         10.0, "--expert human or scripted: steps per second of the window, a pace a person can follow (0: unpaced)"
     )
@@ -157,6 +164,8 @@ class CollectionSettings:
         check_range(self, 1, 10_000, "gate_hold")
         check_range(self, 0, 10_000, "rollin_steps")
         check_range(self, 0, 1000, "fps")
+        if self.demos and not Path(self.demos).is_file():
+            raise ValueError(f"--demos: {self.demos} is not a file")
         if self.expert == "privileged":
             return
         if self.gate_threshold or self.rollin_steps:
@@ -181,4 +190,5 @@ COLLECTION_DEFAULTS = {
     "rollin_steps": 0,
     "rollin_labels": True,
     "expert": "privileged",
+    "demos": "",
 }

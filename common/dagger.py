@@ -30,7 +30,7 @@ from common.beta import SCHEDULES, beta_schedule
 from common.checkpoint import CheckpointError
 from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range, run_script, show_log
 from common.collection import CollectionSettings, Gate, NoGate, StopCollection
-from common.dataset import AggregatedDataset, DatasetError
+from common.dataset import AggregatedDataset, DatasetError, load_shard
 from common.env_pool import EnvPool
 from common.human import PersonGate, ScriptedPerson, display_problem, open_window
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
@@ -306,17 +306,21 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                 beta, seconds, cpu_start = schedule(i), {}, time.process_time()
                 with _phase(i, "collect", seconds):
                     teacher.begin(i)
-                    collected = collect(
-                        teacher.env,
-                        teacher.expert,
-                        policy_actor(policy, device),
-                        beta=beta,
-                        mixing=cfg.mixing,
-                        steps=cfg.steps_per_iter,
-                        rng=rng,
-                        noise=cfg.explore_noise,
-                        horizon=cfg.collect_horizon,
-                        gate=teacher.gate,
+                    collected = (
+                        teacher.demos
+                        if i == 1 and teacher.demos
+                        else collect(
+                            teacher.env,
+                            teacher.expert,
+                            policy_actor(policy, device),
+                            beta=beta,
+                            mixing=cfg.mixing,
+                            steps=cfg.steps_per_iter,
+                            rng=rng,
+                            noise=cfg.explore_noise,
+                            horizon=cfg.collect_horizon,
+                            gate=teacher.gate,
+                        )
                     )
                     if not len(collected.images):
                         break  # a person quit before labelling anything in this iteration
@@ -363,6 +367,16 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
     return rows
 
 
+def demonstrations(path: str, task: Task, env: gym.Env) -> Collected:
+    """A shard of `task`'s demonstrations (any run's, e.g. a person's) as one iteration's collection."""
+    space = env.action_space
+    shard = load_shard(
+        path, task.name, env.observation_space.shape, space.shape[0], action_bounds=(space.low, space.high)
+    )
+    images, labels = shard["images"], shard["actions"]
+    return Collected(images, labels, expert_share=1.0, env_steps=0, takeovers=0, phases={}, stopped=False)
+
+
 class Teacher(NamedTuple):
     """Where a run collects and who labels: the task's expert in the run's env, or a person in a window."""
 
@@ -370,6 +384,7 @@ class Teacher(NamedTuple):
     expert: Expert
     gate: Gate
     begin: Callable[[int], None]  # called as each iteration's collection starts, with its number
+    demos: Collected | None  # iteration 1's data, when given as demonstrations (--demos)
 
 
 def _open_run(
@@ -382,6 +397,7 @@ def _open_run(
     """
     env = task.make_env(**kwargs.env)
     run.callback(env.close)
+    demos = demonstrations(cfg.demos, task, env) if cfg.demos else None
     if cfg.expert != "privileged":
         if task.teaching is None:
             raise ValueError(f"--expert {cfg.expert}: the task {task.name} declares no keys to teach it with")
@@ -389,10 +405,10 @@ def _open_run(
         run.callback(window.close)
         if cfg.expert == "scripted":
             window.before_step = ScriptedPerson(task.make_expert(window.env, **kwargs.expert))
-        teacher = Teacher(window, window.label, PersonGate(window), window.begin)
+        teacher = Teacher(window, window.label, PersonGate(window), window.begin, demos)
     else:
         expert = task.make_expert(env, **kwargs.expert)
-        teacher = Teacher(env, expert, cfg.make_gate(env.action_space.high), lambda iteration: None)
+        teacher = Teacher(env, expert, cfg.make_gate(env.action_space.high), lambda iteration: None, demos)
     files = RunFiles(task.name, cfg)
     done = files.open()
     run.callback(files.close)

@@ -90,7 +90,12 @@ def identifying_settings(config: dict[str, Any], ignored: Iterable[str]) -> dict
 
 
 def run_identity(config: dict[str, Any]) -> str:
-    """The digest of the settings that a run's data and weights depend on, whatever its length and place."""
+    """The digest of the settings that a run's data and weights depend on, whatever its length and place.
+
+    A demonstrations shard (--demos) counts by its content: its SHA-256 stands for its path.
+    """
+    if config.get("demos"):
+        config = config | {"demos": "sha256:" + digest(Path(config["demos"]).read_bytes())}
     kept = identifying_settings(config, RESUME_MAY_CHANGE + PATH_SETTINGS)
     return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
 

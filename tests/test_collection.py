@@ -2,9 +2,12 @@
 
 import numpy as np
 import pytest
+from tiny_run import tiny_config
 
 from common.collection import DistanceGate, NoGate, RollIn, Turn, action_distance
-from common.dagger import COLLECTION_SEED, collect
+from common.dagger import COLLECTION_SEED, collect, run_dagger
+from common.dataset import load_shard
+from common.run_files import RunFiles
 from path2d.dagger_path2d import Config
 from path2d.env import Path2DEnv
 from path2d.task import TASK
@@ -113,3 +116,24 @@ def test_settings_at_their_defaults_collect_exactly_as_without_a_gate():
 def test_bad_collection_settings_name_their_flag(settings, message):
     with pytest.raises(ValueError, match=message):
         Config(**settings)
+
+
+def test_demonstrations_are_iteration_ones_data_and_join_the_identity_by_content(tmp_path):
+    demos = run_dagger(TASK, tiny_config(tmp_path / "demos", iterations=1, beta_schedule="constant", beta_base=1.0))
+    shard = tmp_path / "demos" / "data" / "iter_001.pkl"
+    taught = tiny_config(tmp_path / "taught", demos=str(shard))
+    rows = run_dagger(TASK, taught)
+    given, stored = (load_shard(p, "path2d", (1, 32, 32), 2) for p in (shard, tmp_path / "taught/data/iter_001.pkl"))
+    np.testing.assert_array_equal(given["images"], stored["images"])
+    np.testing.assert_array_equal(given["actions"], stored["actions"])
+    assert rows[0]["samples_added"] == demos[0]["samples_added"] and rows[0]["env_steps"] == 0
+
+    def identity(folder, **settings):
+        return RunFiles("path2d", tiny_config(tmp_path / folder, **settings)).run_id
+
+    moved = tmp_path / "elsewhere.pkl"
+    moved.write_bytes(shard.read_bytes())
+    assert identity("taught", demos=str(shard)) != identity("plain")
+    assert identity("taught", demos=str(moved)) == identity("taught", demos=str(shard)), "by content, not path"
+    moved.write_bytes(shard.read_bytes()[:-1] + b"\0")
+    assert identity("taught", demos=str(moved)) != identity("taught", demos=str(shard))
