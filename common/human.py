@@ -255,8 +255,9 @@ class ScriptedPerson:
         quit_after: post Esc once this many steps are played (0: never).
     """
 
-    def __init__(self, expert: Callable[[dict[str, Any]], np.ndarray], tolerance: float = 0.5, hold: int = 5,
-                 quit_after: int = 0) -> None:  # fmt: skip
+    def __init__(
+        self, expert: Callable[[dict[str, Any]], np.ndarray], tolerance: float = 0.5, hold: int = 5, quit_after: int = 0
+    ) -> None:
         self.expert, self.tolerance, self.hold, self.quit_after = expert, tolerance, hold, quit_after
         self.left = self.played = 0
         self.wanted: np.ndarray | None = None  # the expert's action at the last state

@@ -37,40 +37,38 @@ class KeyScript:
         self.down = want
 
 
-def _window(script):
+def _taught(script, steps):
+    """Collect `steps` labels in a window that `script` types into, with a student that drives up."""
     window = TeachingWindow(Path2DEnv(image_size=32, render_mode="rgb_array"), TEACHING, fps=0)
     window.before_step = script
-    return window
 
+    def student(obs, info):
+        return np.array([0.0, -1.0], np.float32)
 
-def _student(obs, info):
-    return np.array([0.0, -1.0], np.float32)
+    try:
+        return collect(
+            window,
+            window.label,
+            student,
+            beta=0.0,
+            mixing="blend",
+            steps=steps,
+            rng=np.random.default_rng(0),
+            gate=PersonGate(window),
+        )
+    finally:
+        window.close()
 
 
 def test_the_person_acts_and_labels_exactly_while_holding_the_takeover_key():
-    held = [*range(3, 8), *range(15, 19)]
-    window = _window(KeyScript(held))
-    try:
-        run = collect(
-            window, window.label, _student, beta=0.0, mixing="blend", steps=9,
-            rng=np.random.default_rng(0), gate=PersonGate(window),
-        )  # fmt: skip
-    finally:
-        window.close()
+    run = _taught(KeyScript([*range(3, 8), *range(15, 19)]), steps=9)
     assert run.takeovers == 2 and run.env_steps == 19 and not run.stopped
     np.testing.assert_array_equal(run.labels, np.tile([4.0, 0.0], (9, 1)))  # full speed to the right
     assert run.expert_share == pytest.approx(9 / 19)
 
 
 def test_a_quit_ends_the_collection_and_keeps_what_was_labelled():
-    window = _window(KeyScript(range(2, 5), quit_at=10))
-    try:
-        run = collect(
-            window, window.label, _student, beta=0.0, mixing="blend", steps=50,
-            rng=np.random.default_rng(0), gate=PersonGate(window),
-        )  # fmt: skip
-    finally:
-        window.close()
+    run = _taught(KeyScript(range(2, 5), quit_at=10), steps=50)
     assert run.stopped and len(run.images) == 3 and run.takeovers == 1
 
 
@@ -98,8 +96,21 @@ def test_a_run_taught_by_a_quitting_person_saves_the_iteration_and_resumes(tmp_p
 
 def test_without_a_display_human_teaching_ends_with_one_line_and_writes_nothing(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    command = [sys.executable, "-m", "path2d.dagger_path2d", "--expert", "human", "--beta-schedule", "constant",
-               "--beta-base", "0", "--models-dir", str(tmp_path / "m"), "--data-dir", str(tmp_path / "d")]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "path2d.dagger_path2d",
+        "--expert",
+        "human",
+        "--beta-schedule",
+        "constant",
+        "--beta-base",
+        "0",
+        "--models-dir",
+        str(tmp_path / "m"),
+        "--data-dir",
+        str(tmp_path / "d"),
+    ]
     out = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "--expert human" in out.stderr
     assert "display" in out.stderr and not any(tmp_path.iterdir())
