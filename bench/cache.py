@@ -59,8 +59,6 @@ def place(task: str, cfg: DaggerConfig, work_dir: Path) -> DaggerConfig:
     """
     key = settings_key(asdict(cfg))
     training = f"retrain{cfg.retrain_epochs}" if cfg.retrain_epochs else f"warm{cfg.train_steps}"
-    if cfg.train_epochs and not cfg.retrain_epochs:
-        training += f"x{cfg.train_epochs:g}epochs"
     folder = work_dir / task / f"{cfg.beta_schedule}{cfg.beta_base:g}-{cfg.mixing}-{training}-seed{cfg.seed}-{key}"
     return replace(cfg, models_dir=str(folder / "models"), data_dir=str(folder / "data"))
 

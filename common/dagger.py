@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -46,7 +45,7 @@ from common.run_files import (
     RunLockedError,
 )
 from common.task import Expert, Task, TaskKwargs
-from common.train import PATIENCE_CHECK_EVERY, PRECISIONS, train_policy, trainable, validation_mask
+from common.train import PRECISIONS, train_policy, trainable, validation_mask
 from common.validation import BackgroundValidator, Trained, Validator
 
 if TYPE_CHECKING:
@@ -77,21 +76,8 @@ class DaggerConfig(CollectionSettings):
     )
     lr: float = arg(1e-4, "Adam learning rate")
     train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
-    train_epochs: float = arg(
-        0.0,
-        "if > 0: a warm-started iteration takes this many epochs of D's training split, at most --train-steps, "
-        "so the early iterations, whose D is small, take fewer steps (0: always --train-steps)",
-    )
-    train_patience: int = arg(
-        0,
-        f"stop an iteration's training early once the held-out loss, measured every {PATIENCE_CHECK_EVERY} steps, "
-        "has not fallen for this many measurements (0: take every step; --train-steps is then a maximum)",
-    )
     retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
     explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")
-    collect_horizon: int = arg(
-        0, "collection restarts an episode after this many steps (0: only when it ends), so T steps hold more starts"
-    )
     batch_size: int = arg(64, "minibatch size")
     precision: str = arg(
         "fp32",
@@ -129,9 +115,7 @@ class DaggerConfig(CollectionSettings):
         check_range(self, 1, 4096, "batch_size")
         check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
         check_range(self, 0, 8, "augment_shift")
-        check_range(self, 0, 100_000, "train_epochs")
         check_range(self, 0, 1, "explore_noise")
-        check_range(self, 0, 100_000, "collect_horizon", "train_patience")
         check_range(self, MIN_IMAGE_SIZE, MAX_IMAGE_SIZE, "image_size")
         check_range(self, 0, SEED_LIMIT - 1, "seed")
         if self.retrain_epochs == 0 and self.train_steps == 0:
@@ -141,8 +125,6 @@ class DaggerConfig(CollectionSettings):
         if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
             raise ValueError(f"--device must be auto, cpu or cuda[:N], got {self.device!r}")
         beta_schedule(self.beta_schedule, self.beta_base, self.iterations)  # validates both
-        if self.retrain_epochs > 0 and self.train_epochs > 0:
-            raise ValueError("--train-epochs sets a warm start's steps; it excludes --retrain-epochs")
         if self.resume and self.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
 
@@ -188,7 +170,6 @@ def collect(
     steps: int,
     rng: np.random.Generator,
     noise: float = 0.0,
-    horizon: int = 0,
     gate: Gate | None = None,
 ) -> Collected:
     """Store `steps` labelled steps of pi_i = beta pi* + (1 - beta) pi_hat, restarting episodes as they end.
@@ -206,9 +187,6 @@ def collect(
         noise: if > 0, the executed action (never the label) is perturbed by Gaussian noise of
             this standard deviation relative to the action bound, so that D also holds the states
             off the expert's path from which it recovers (as in DART, Laskey et al. 2017).
-        horizon: if > 0, an episode is restarted after this many steps even if it has not ended,
-            so that the steps hold more starts and the first steps of an episode, where a
-            student meets the states nearest its start, more of the data.
         gate: decides at each step whether the expert takes over from the mixture and whether
             the step is labelled (common/collection.py); default: never, and always.
     """
@@ -223,7 +201,7 @@ def collect(
         return env.reset(seed=seed)
 
     obs, info = reset()
-    episode_steps, stopped = 0, False
+    stopped = False
     while len(images) < steps:
         a_star = expert(info)
         if beta >= 1.0:
@@ -251,10 +229,8 @@ def collect(
         if noise > 0:
             action = action + rng.normal(0.0, noise, size=action.shape) * env.action_space.high
         obs, _, terminated, truncated, info = env.step(action)
-        episode_steps += 1
-        if terminated or truncated or episode_steps == horizon:
+        if terminated or truncated:
             obs, info = reset()
-            episode_steps = 0
     shape, width = env.observation_space.shape, env.action_space.shape
     return Collected(
         np.stack(images) if images else np.empty((0, *shape), np.uint8),
@@ -318,7 +294,6 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                             steps=cfg.steps_per_iter,
                             rng=rng,
                             noise=cfg.explore_noise,
-                            horizon=cfg.collect_horizon,
                             gate=teacher.gate,
                         )
                     )
@@ -339,7 +314,6 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                         device=device,
                         progress=cfg.progress,
                         shift=cfg.augment_shift,
-                        patience=cfg.train_patience,
                         precision=cfg.precision,
                     )
                 row = _row(i, beta, collected, dataset, fit, seconds, time.process_time() - cpu_start)
@@ -521,13 +495,10 @@ def _tensorboard(task: Task, cfg: DaggerConfig, done: int) -> SummaryWriter:
 
 
 def _train_steps(cfg: DaggerConfig, dataset_size: int) -> int:
-    """Gradient steps of an iteration: whole epochs of D's training split to retrain; for a warm start
-    --train-steps, or --train-epochs' share of D's training split, at least one step and at most --train-steps."""
-    n_train = int((~validation_mask(dataset_size)).sum())
+    """Gradient steps of an iteration: whole epochs of D's training split to retrain, else --train-steps."""
     if cfg.retrain_epochs > 0:
+        n_train = int((~validation_mask(dataset_size)).sum())
         return cfg.retrain_epochs * -(-n_train // cfg.batch_size)
-    if cfg.train_epochs > 0:
-        return min(cfg.train_steps, max(1, math.ceil(cfg.train_epochs * n_train / cfg.batch_size)))
     return cfg.train_steps
 
 

@@ -58,7 +58,8 @@ RESUME_MAY_CHANGE = (
 PATH_SETTINGS = ("models_dir", "data_dir")
 # Settings added after runs had been saved, each with the value that behaves as the code did
 # before it. At that value a setting is left out of a run's identity, so that the runs saved
-# before it keep theirs (and the benchmark's cache its keys).
+# before it keep theirs (and the benchmark's cache its keys). collect_horizon, train_patience
+# and train_epochs are no longer settings; runs saved with them at these values resume.
 ADDED_SETTINGS = {
     "collect_horizon": 0,
     "train_patience": 0,
@@ -90,12 +91,7 @@ def identifying_settings(config: dict[str, Any], ignored: Iterable[str]) -> dict
 
 
 def run_identity(config: dict[str, Any]) -> str:
-    """The digest of the settings that a run's data and weights depend on, whatever its length and place.
-
-    A demonstrations shard (--demos) counts by its content: its SHA-256 stands for its path.
-    """
-    if config.get("demos"):
-        config = config | {"demos": "sha256:" + digest(Path(config["demos"]).read_bytes())}
+    """The digest of the settings that a run's data and weights depend on, whatever its length and place."""
     kept = identifying_settings(config, RESUME_MAY_CHANGE + PATH_SETTINGS)
     return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
 
@@ -117,7 +113,9 @@ class RunFiles:
         self.task = task
         self.cfg = cfg
         self.config = asdict(cfg)
-        self.run_id = run_identity(self.config)
+        # A demonstrations shard (--demos) counts by its content: its SHA-256 stands for its path.
+        demos = {"demos": "sha256:" + digest(Path(cfg.demos).read_bytes())} if self.config.get("demos") else {}
+        self.run_id = run_identity(self.config | demos)
         self.models_dir = Path(cfg.models_dir)
         self.data_dir = Path(cfg.data_dir)
         self._locks: list[int] = []

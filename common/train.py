@@ -13,7 +13,6 @@ from common.cli import progress_bar
 from common.dataset import AggregatedDataset
 
 VALIDATION_EVERY = 10  # sample k of D is held out for validation when k % 10 == 0
-PATIENCE_CHECK_EVERY = 100  # with a patience, steps between measurements of the held-out loss
 # fp32: every training pass in float32, the reference. bf16: the forward and backward passes of
 # training in bfloat16 autocast (weights, Adam's state and the loss stay float32), the policy and
 # its inputs channels-last and Adam fused, the layout and the optimizer that suit those kernels.
@@ -97,10 +96,9 @@ def train_policy(
     device: torch.device,
     progress: bool = True,
     shift: int = 0,
-    patience: int = 0,
     precision: str = "fp32",
 ) -> dict[str, float]:
-    """Take `steps` Adam steps on random minibatches of D's training split, or fewer with a patience.
+    """Take `steps` Adam steps on random minibatches of D's training split.
 
     Args:
         model: the policy, trained in place.
@@ -112,10 +110,6 @@ def train_policy(
         device: where to train.
         progress: show a progress bar (on a terminal only).
         shift: if > 0, each training image is translated by up to this many pixels (random_shift).
-        patience: if > 0, the held-out loss is measured every PATIENCE_CHECK_EVERY steps, and training
-            stops once it has not fallen below its lowest for this many measurements in a row. The
-            weights are those of the last step taken, not of the lowest loss: the optimizer's state,
-            kept for the next iteration, goes with them. No effect without a held-out split.
         precision: "fp32" or "bf16" (PRECISIONS); a bf16 policy comes from `trainable`.
 
     Returns:
@@ -130,8 +124,7 @@ def train_policy(
     bf16 = precision == "bf16"
     model.train()
     running = []
-    lowest, stale = math.inf, 0
-    for step in progress_bar(range(1, steps + 1), desc="train", leave=False, enabled=progress):
+    for _ in progress_bar(range(1, steps + 1), desc="train", leave=False, enabled=progress):
         pick = torch.randint(len(train_idx), (min(batch_size, len(train_idx)),), generator=generator)
         images, actions = dataset.gather(train_idx[pick.numpy()])
         x = torch.from_numpy(images)
@@ -147,12 +140,6 @@ def train_policy(
         running.append(loss.item())
         if not math.isfinite(running[-1]):
             raise FloatingPointError(f"the training loss became {running[-1]} at step {len(running)}; stopped")
-        if patience and step % PATIENCE_CHECK_EVERY == 0 and len(val_idx):
-            held_out_loss = mse(model, dataset, val_idx, device)
-            model.train()
-            lowest, stale = (held_out_loss, 0) if held_out_loss < lowest else (lowest, stale + 1)
-            if stale >= patience:
-                break
     # Report the loss of the last quarter of steps: the start of a warm-started run is stale.
     tail = running[-max(1, len(running) // 4) :] if running else [float("nan")]
     return {

@@ -54,29 +54,6 @@ def test_stored_image_and_label_come_from_the_same_state(mixing):
     assert 0.2 < share < 0.8
 
 
-class _CountingEnv(Path2DEnv):
-    resets = 0
-
-    def reset(self, **kw):
-        self.resets += 1
-        return super().reset(**kw)
-
-
-def test_a_collection_horizon_restarts_episodes_and_leaves_the_default_collection_as_it_was():
-    expert = TASK.make_expert(Path2DEnv())
-    runs = {}
-    for horizon in (0, 5):
-        env = _CountingEnv()
-        images = collect(
-            env, expert, None, beta=1.0, mixing="blend", steps=40, rng=np.random.default_rng(3), horizon=horizon
-        ).images
-        runs[horizon] = images, env.resets
-    (full, full_resets), (short, short_resets) = runs[0], runs[5]
-    np.testing.assert_array_equal(full[:5], short[:5])  # the same first episode up to the horizon
-    assert not np.array_equal(full[5], short[5]), "then a new start"
-    assert full_resets <= 2 and short_resets == 1 + 40 // 5
-
-
 def _run(cfg):
     return run_dagger(TASK, cfg)
 
@@ -101,12 +78,6 @@ def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
     d = AggregatedDataset(data, "path2d", (1, 32, 32), 2)
     d.load()
     assert len(d) == 80
-
-
-def test_train_epochs_give_an_iteration_its_share_of_the_training_split_up_to_train_steps(tmp_path):
-    # 40 new samples per iteration, 9 of each 10 in the training split: 36, 72 and 108 samples.
-    rows = _run(tiny_config(tmp_path, iterations=3, train_steps=10, train_epochs=2.0))
-    assert [r["train_steps_taken"] for r in rows] == [5, 9, 10]  # ceil(2 * 36 / 16), ceil(2 * 72 / 16), capped
 
 
 def test_existing_run_is_not_overwritten_silently(tmp_path):

@@ -158,5 +158,5 @@ def test_a_setting_added_later_keeps_the_identity_of_runs_saved_before_it_at_its
     before = {k: v for k, v in now.items() if k not in ADDED_SETTINGS}
     assert run_identity(now) == run_identity(before) and settings_key(now) == settings_key(before)
     for name in ADDED_SETTINGS:
-        changed = {**now, name: 5}
+        changed = {**now, name: 6 if ADDED_SETTINGS[name] == 5 else 5}
         assert run_identity(changed) != run_identity(now) and settings_key(changed) != settings_key(now), name

@@ -4,7 +4,7 @@ import torch
 
 from common.dataset import AggregatedDataset
 from common.model import ImagePolicy
-from common.train import PATIENCE_CHECK_EVERY, random_shift, train_policy, trainable
+from common.train import random_shift, train_policy, trainable
 
 
 def test_random_shift_translates_each_image_by_at_most_pad_pixels_with_edges_repeated():
@@ -24,36 +24,6 @@ def test_random_shift_translates_each_image_by_at_most_pad_pixels_with_edges_rep
     assert out.min() == 1 and out.max() == 10  # the edge columns repeat, no zeros padded in
     assert not torch.equal(out, ramp.float())
     assert torch.equal(random_shift(ramp, 2, torch.Generator().manual_seed(1)), out)
-
-
-def _fit(tmp_path, patience, lr):
-    # Labels that no image predicts: the held-out loss cannot keep falling.
-    rng = np.random.default_rng(0)
-    dataset = AggregatedDataset(tmp_path / f"d{patience}-{lr}", "path2d", (1, 16, 16), 2)
-    dataset.aggregate(
-        1, rng.integers(0, 256, (200, 1, 16, 16), dtype=np.uint8), rng.uniform(-1, 1, (200, 2)).astype(np.float32)
-    )
-    torch.manual_seed(0)
-    model = ImagePolicy(1, 16, 2)
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-    generator = torch.Generator().manual_seed(0)
-    return train_policy(
-        model,
-        optimizer,
-        dataset,
-        steps=2000,
-        batch_size=16,
-        generator=generator,
-        device=torch.device("cpu"),
-        progress=False,
-        patience=patience,
-    )
-
-
-def test_with_a_patience_training_stops_once_the_held_out_loss_stops_falling(tmp_path):
-    assert _fit(tmp_path, 0, 1e-2)["steps"] == 2000
-    stopped = _fit(tmp_path, 2, 1e-2)["steps"]
-    assert stopped < 2000 and stopped % PATIENCE_CHECK_EVERY == 0 and stopped >= 2 * PATIENCE_CHECK_EVERY
 
 
 def _fit_brightness(tmp_path, precision, steps=300):
