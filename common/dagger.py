@@ -15,7 +15,7 @@ import contextlib
 import logging
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 import torch
+from torch import nn
 from tqdm import tqdm
 
 from common.beta import SCHEDULES, beta_schedule
@@ -31,7 +32,7 @@ from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range
 from common.collection import CollectionSettings, Gate, NoGate, StopCollection
 from common.dataset import AggregatedDataset, DatasetError, load_shard
 from common.env_pool import EnvPool
-from common.human import PersonGate, ScriptedPerson, display_problem, open_window
+from common.human import PersonGate, ScriptedPerson, TeachingWindow, display_problem, open_window
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 from common.plots import plot_learning_curve
 from common.process import keep_heap, release_memory, tune_thread
@@ -264,14 +265,7 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
         schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
         policy = task.make_policy(**kwargs.policy)
         optimizer = trainable(policy, device, cfg.lr, cfg.precision)
-        dataset = AggregatedDataset(
-            files.data_dir,
-            task.name,
-            env.observation_space.shape,
-            env.action_space.shape[0],
-            files.run_id,
-            (env.action_space.low, env.action_space.high),
-        )
+        dataset = _dataset(task, files, env)
         rows, best = files.restore(done, policy, optimizer, dataset) if done else ([], 0)
         try:
             for i in range(done + 1, last + 1):
@@ -281,41 +275,15 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                 generator = torch.Generator().manual_seed(iteration_seed(cfg.seed, i))
                 beta, seconds, cpu_start = schedule(i), {}, time.process_time()
                 with _phase(i, "collect", seconds):
-                    teacher.begin(i)
-                    collected = (
-                        teacher.demos
-                        if i == 1 and teacher.demos
-                        else collect(
-                            teacher.env,
-                            teacher.expert,
-                            policy_actor(policy, device),
-                            beta=beta,
-                            mixing=cfg.mixing,
-                            steps=cfg.steps_per_iter,
-                            rng=rng,
-                            noise=cfg.explore_noise,
-                            gate=teacher.gate,
-                        )
-                    )
+                    collected = teacher.collect(i, policy_actor(policy, device), beta, rng)
                     if not len(collected.images):
                         break  # a person quit before labelling anything in this iteration
                     shard_digest = dataset.aggregate(i, collected.images, collected.labels)
                 with _phase(i, "train", seconds):
-                    if cfg.retrain_epochs > 0:
+                    if cfg.retrain_epochs > 0:  # the report's way: a new policy every iteration
                         policy = task.make_policy(**kwargs.policy)
                         optimizer = trainable(policy, device, cfg.lr, cfg.precision)
-                    fit = train_policy(
-                        policy,
-                        optimizer,
-                        dataset,
-                        steps=_train_steps(cfg, len(dataset)),
-                        batch_size=cfg.batch_size,
-                        generator=generator,
-                        device=device,
-                        progress=cfg.progress,
-                        shift=cfg.augment_shift,
-                        precision=cfg.precision,
-                    )
+                    fit = _train(cfg, policy, optimizer, dataset, generator, device)
                 row = _row(i, beta, collected, dataset, fit, seconds, time.process_time() - cpu_start)
                 validator.submit(row, policy, optimizer, shard_digest)
                 for trained in validator.ready(last=i == last or collected.stopped):
@@ -330,6 +298,42 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                     break
                 best = _save(trained, files, kwargs, rows, best, board)
             raise
+    _close(task, cfg, files, rows, best, last)
+    return rows
+
+
+def _dataset(task: Task, files: RunFiles, env: gym.Env) -> AggregatedDataset:
+    """The run's D, empty: its shards go to files.data_dir and carry the run's identity."""
+    space = env.action_space
+    shape = env.observation_space.shape
+    return AggregatedDataset(files.data_dir, task.name, shape, space.shape[0], files.run_id, (space.low, space.high))
+
+
+def _train(
+    cfg: DaggerConfig,
+    policy: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    dataset: AggregatedDataset,
+    generator: torch.Generator,
+    device: torch.device,
+) -> dict[str, float]:
+    """One iteration's training of `policy` on D, with the run's settings."""
+    return train_policy(
+        policy,
+        optimizer,
+        dataset,
+        steps=_train_steps(cfg, len(dataset)),
+        batch_size=cfg.batch_size,
+        generator=generator,
+        device=device,
+        progress=cfg.progress,
+        shift=cfg.augment_shift,
+        precision=cfg.precision,
+    )
+
+
+def _close(task: Task, cfg: DaggerConfig, files: RunFiles, rows: list[dict[str, Any]], best: int, last: int) -> None:
+    """The closing line, and the learning curve once the last iteration is done."""
     if rows and len(rows) < last:
         tqdm.write(f"stopped after iteration {len(rows)}, as the person asked; --resume continues the run")
     elif rows and last == cfg.iterations:
@@ -338,7 +342,6 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
             f"done: {len(rows)} iterations; best is iteration {best} (validation success "
             f"{rows[best - 1]['val_success_rate']:.2f}), saved as {files.models_dir / BEST_FILE}"
         )
-    return rows
 
 
 def demonstrations(path: str, task: Task, env: gym.Env) -> Collected:
@@ -351,14 +354,44 @@ def demonstrations(path: str, task: Task, env: gym.Env) -> Collected:
     return Collected(images, labels, expert_share=1.0, env_steps=0, takeovers=0, phases={}, stopped=False)
 
 
-class Teacher(NamedTuple):
-    """Where a run collects and who labels: the task's expert in the run's env, or a person in a window."""
+@dataclass
+class Teacher:
+    """Where a run collects and who labels: the task's expert in the run's env, or a person in a window.
+
+    Attributes:
+        env: the env collection plays in.
+        expert: labels each state (a person's keys, for a person).
+        gate: who acts at each step, and which steps are labelled.
+        cfg: the run's settings (mixing, steps per iteration, noise).
+        demos: iteration 1's data, when given as demonstrations (--demos).
+        window: the person's window, if a person teaches.
+    """
 
     env: gym.Env
     expert: Expert
     gate: Gate
-    begin: Callable[[int], None]  # called as each iteration's collection starts, with its number
-    demos: Collected | None  # iteration 1's data, when given as demonstrations (--demos)
+    cfg: DaggerConfig
+    demos: Collected | None = None
+    window: TeachingWindow | None = None
+
+    def collect(self, iteration: int, act: Actor, beta: float, rng: np.random.Generator) -> Collected:
+        """Iteration `iteration`'s labelled steps: the student `act` and the expert mixed with weight `beta`."""
+        if iteration == 1 and self.demos is not None:
+            return self.demos
+        if self.window is not None:
+            self.window.begin(iteration)
+        cfg = self.cfg
+        return collect(
+            self.env,
+            self.expert,
+            act,
+            beta=beta,
+            mixing=cfg.mixing,
+            steps=cfg.steps_per_iter,
+            rng=rng,
+            noise=cfg.explore_noise,
+            gate=self.gate,
+        )
 
 
 def _open_run(
@@ -379,10 +412,10 @@ def _open_run(
         run.callback(window.close)
         if cfg.expert == "scripted":
             window.before_step = ScriptedPerson(task.make_expert(window.env, **kwargs.expert))
-        teacher = Teacher(window, window.label, PersonGate(window), window.begin, demos)
+        teacher = Teacher(window, window.label, PersonGate(window), cfg, demos, window)
     else:
         expert = task.make_expert(env, **kwargs.expert)
-        teacher = Teacher(env, expert, cfg.make_gate(env.action_space.high), lambda iteration: None, demos)
+        teacher = Teacher(env, expert, cfg.make_gate(env.action_space.high), cfg, demos)
     files = RunFiles(task.name, cfg)
     done = files.open()
     run.callback(files.close)
