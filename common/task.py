@@ -17,6 +17,9 @@ shared code relies on this contract, which `tests/test_task_contract.py` checks 
   states the student drove to: that is what DAgger labels.
 - `make_policy(**policy_kwargs)` returns a torch module mapping a uint8 image batch (B, C, H, W)
   to actions (B, A).
+- Optionally, `teaching` (common.human.Teaching) says how a person steers the task with keys, for
+  `--expert human`; and an expert with a `phase(info)` method returning an Enum gets D's samples
+  counted per phase in the metrics.
 - Every builder takes keyword arguments only, of JSON types: they are stored in each checkpoint
   (`TaskKwargs`), so that replay rebuilds the env and policy from the file alone.
 """
