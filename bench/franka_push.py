@@ -114,12 +114,11 @@ class PushTest:
         self.expert = evaluate(self.env, TASK, probe, seeds)
         self.expert_images, self.expert_labels = np.stack(probe.images), np.stack(probe.labels)
 
-    def score(self, policy: torch.nn.Module, episodes: int | None = None) -> dict[str, Any]:
-        """Successes of `policy` on the first `episodes` test episodes (default: all), and its MSE to the
-        expert on its own states and on the expert's (of all)."""
+    def score(self, policy: torch.nn.Module) -> dict[str, Any]:
+        """Successes of `policy`, and its MSE to the expert on its own states and on the expert's."""
         device = torch.device("cpu")
         probe = Probe(policy_actor(policy, device), self.labeller)
-        successes = sum(e.success for e in evaluate(self.env, TASK, probe, self.seeds[:episodes]))
+        successes = sum(e.success for e in evaluate(self.env, TASK, probe, self.seeds))
         with torch.no_grad():
             policy.eval()
             images = self.expert_images
@@ -138,8 +137,11 @@ def pooled(successes: list[int], episodes: int) -> str:
     return f"{k}/{n} ({k / n:.1%}, {low:.1%}-{high:.1%})"
 
 
-def label_curves(runs: dict[str, list[Run]], test: PushTest, path: Path) -> dict[str, list[dict[str, Any]]]:
-    """Each method's pooled success against expert labels, drawn into `path` with bench.run's other methods."""
+def label_curves(
+    runs: dict[str, list[Run]], test: PushTest, committed: dict[str, Any], path: Path
+) -> dict[str, list[dict[str, Any]]]:
+    """Each method's pooled success against expert labels on `test`, drawn into `path` beside the
+    `committed` curves (bench.run's) of the other methods."""
     curves = {}
     for method, method_runs in runs.items():
         per_seed = []
@@ -147,7 +149,6 @@ def label_curves(runs: dict[str, list[Run]], test: PushTest, path: Path) -> dict
             iterations = sorted({*range(1, run.cfg.iterations + 1, CURVE_EVERY), run.cfg.iterations})
             per_seed.append([curve_point(run, i, test) for i in iterations])
         curves[method] = pool_curves(per_seed)
-    committed = read_results(COMMITTED_RESULTS)["tasks"].get(TASK.name, {}).get("curves", {})
     shown = {m: rows for m, rows in committed.items() if isinstance(rows, list) and m not in curves} | curves
     print(f"\nlabel curves, success rate at each count of expert labels ({CURVE_EPISODES} episodes per seed):")
     for method, rows in shown.items():
@@ -158,7 +159,7 @@ def label_curves(runs: dict[str, list[Run]], test: PushTest, path: Path) -> dict
 
 def curve_point(run: Run, iteration: int, test: PushTest) -> dict[str, Any]:
     """`run`'s model of `iteration` on the curve episodes, as bench.run's curve rows."""
-    scores = test.score(load_policy(run.models_dir / f"model_{iteration}.pth", TASK)[0], CURVE_EPISODES)
+    scores = test.score(load_policy(run.models_dir / f"model_{iteration}.pth", TASK)[0])
     return {
         "iteration": iteration,
         "expert_labels": run.rows[iteration - 1]["dataset_samples"],
@@ -177,6 +178,8 @@ def main() -> None:
         if clash:
             raise ValueError(f"--training sets {', '.join(clash)}, which the method {method} sets")
     base = replace(replace(FrankaConfig(), **changes), progress=False)
+    # Read before any training, so that a results file that cannot be read stops the call at once.
+    committed_curves = read_results(COMMITTED_RESULTS)["tasks"].get(TASK.name, {}).get("curves", {})
     settings = {m: replace(base, **METHODS[m]) for m in cfg.method_names}
     with Workers(cfg.jobs, 1) as workers:
         runs = train_seeds(TASK.name, settings, cfg.seeds, Path(cfg.work_dir), workers)
@@ -215,7 +218,10 @@ def main() -> None:
                 f"{pooled(wins, cfg.test_episodes):<28} {own:.4f} / {theirs:.4f}"
             )
     if cfg.curves:
-        result["curves"] = label_curves(runs, pushes["unpushed"], Path(cfg.curves))
+        # The expert's states of the curve episodes alone, as bench.run scores its curves.
+        curve_test = PushTest(base, 0.0, range(CURVE_EPISODES))
+        result["curves"] = label_curves(runs, curve_test, committed_curves, Path(cfg.curves))
+        curve_test.env.close()
     for episodes in pushes.values():
         episodes.env.close()
     if cfg.json:

@@ -6,8 +6,9 @@
 
 Each root (a checkout of this project) runs the command once, one after the other, in a
 subprocess with --models-dir and --data-dir in a fresh temporary folder and OMP_NUM_THREADS set
-to --threads; the figures are that process's own (os.wait4), its env processes included. Minor
-page faults are the ones served without disk: memory handed back to the OS and touched again.
+to --threads. The times and faults are that process's own and its env processes' (os.wait4);
+the peak memory is the largest of one process. Minor page faults are the ones served without
+disk: memory handed back to the OS and touched again.
 """
 
 from __future__ import annotations
@@ -57,13 +58,15 @@ def measure(command: list[str], root: str, threads: int) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         argv = [*command, "--no-progress", "--models-dir", f"{tmp}/models", "--data-dir", f"{tmp}/data"]
         env = {**os.environ, "OMP_NUM_THREADS": str(threads), "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
-        start = time.perf_counter()
-        child = subprocess.Popen(argv, cwd=root, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        _, status, usage = os.wait4(child.pid, 0)
-        wall = time.perf_counter() - start
-        errors = child.stderr.read().decode(errors="replace") if child.stderr else ""
+        with open(f"{tmp}/stderr", "w+b") as errors:  # a file, not a pipe, which a long log would fill
+            start = time.perf_counter()
+            child = subprocess.Popen(argv, cwd=root, env=env, stdout=subprocess.DEVNULL, stderr=errors)
+            _, status, usage = os.wait4(child.pid, 0)
+            wall = time.perf_counter() - start
+            errors.seek(0)
+            last = (errors.read().decode(errors="replace").strip().splitlines() or ["no message"])[-1]
         if os.waitstatus_to_exitcode(status) != 0:
-            raise RuntimeError(f"{shlex.join(argv)} in {root} failed: {errors.strip().splitlines()[-1:]}")
+            raise RuntimeError(f"{shlex.join(argv)} in {root} failed: {last}")
     return {
         "wall": wall,
         "user": usage.ru_utime,

@@ -73,8 +73,8 @@ METHODS = {  # name -> what it changes in the task's default training config
     "bc": {"beta_schedule": "constant", "beta_base": 1.0},
     "dagger_blend": {"mixing": "blend"},
     "dagger_switch": {"mixing": "switch"},
-    # The gated expert (common/collection.py): the expert takes over for 5 steps whenever the executed
-    # action is off by more than half an action bound in some component.
+    # The gated expert (common/collection.py): the expert takes over for 5 steps whenever the action
+    # about to be executed (the mixture's) is off by more than half an action bound in some component.
     "dagger_gated": {"gate_threshold": 0.5},
 }
 CURVE_METHODS = ("bc", "dagger_blend")

@@ -19,7 +19,7 @@ step is labelled. A person at the keys is another gate of the same shape.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import NamedTuple, Protocol
 
@@ -184,11 +184,4 @@ class CollectionSettings:
 
 
 # At these values a run collects as before the schemes existed; they stay out of its identity.
-COLLECTION_DEFAULTS = {
-    "gate_threshold": 0.0,
-    "gate_hold": 5,
-    "rollin_steps": 0,
-    "rollin_labels": True,
-    "expert": "privileged",
-    "demos": "",
-}
+COLLECTION_DEFAULTS = {f.name: f.default for f in fields(CollectionSettings) if f.name != "fps"}

@@ -30,9 +30,9 @@ from common.beta import SCHEDULES, beta_schedule
 from common.checkpoint import CheckpointError
 from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range, run_script, show_log
 from common.collection import CollectionSettings, Gate, NoGate, StopCollection
-from common.dataset import AggregatedDataset, DatasetError, load_shard
+from common.dataset import AggregatedDataset, DatasetError, digest, load_shard
 from common.env_pool import EnvPool
-from common.human import PersonGate, ScriptedPerson, TeachingWindow, display_problem, open_window
+from common.human import PersonGate, ScriptedPerson, TeachingWindow, WindowError, display_problem, open_window
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 from common.plots import plot_learning_curve
 from common.process import keep_heap, release_memory, tune_thread
@@ -67,7 +67,9 @@ class DaggerConfig(CollectionSettings):
     """
 
     iterations: int = arg(18, "DAgger iterations N")
-    steps_per_iter: int = arg(100, "environment steps T collected per iteration")
+    steps_per_iter: int = arg(
+        100, "labelled steps T stored per iteration (every step played, unless a gate skips some)"
+    )
     beta_schedule: str = arg("exponential", "beta_i schedule", choices=SCHEDULES)
     beta_base: float = arg(0.9, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
     mixing: str = arg(
@@ -267,6 +269,7 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
         optimizer = trainable(policy, device, cfg.lr, cfg.precision)
         dataset = _dataset(task, files, env)
         rows, best = files.restore(done, policy, optimizer, dataset) if done else ([], 0)
+        stopped = False
         try:
             for i in range(done + 1, last + 1):
                 # Every random stream restarts from (seed, i), so a resumed iteration repeats exactly.
@@ -276,19 +279,23 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                 beta, seconds, cpu_start = schedule(i), {}, time.process_time()
                 with _phase(i, "collect", seconds):
                     collected = teacher.collect(i, policy_actor(policy, device), beta, rng)
-                    if not len(collected.images):
-                        break  # a person quit before labelling anything in this iteration
+                    stopped = collected.stopped
+                    if not len(collected.images):  # a person quit before labelling anything in it
+                        for trained in validator.ready(last=True):
+                            best = _save(trained, files, kwargs, rows, best, board)
+                        break
                     shard_digest = dataset.aggregate(i, collected.images, collected.labels)
                 with _phase(i, "train", seconds):
                     if cfg.retrain_epochs > 0:  # the report's way: a new policy every iteration
                         policy = task.make_policy(**kwargs.policy)
                         optimizer = trainable(policy, device, cfg.lr, cfg.precision)
                     fit = _train(cfg, policy, optimizer, dataset, generator, device)
-                row = _row(i, beta, collected, dataset, fit, seconds, time.process_time() - cpu_start)
+                row = _row(i, beta, collected, dataset, fit, seconds)
                 validator.submit(row, policy, optimizer, shard_digest)
-                for trained in validator.ready(last=i == last or collected.stopped):
+                row["cpu_seconds"] = time.process_time() - cpu_start  # with one env, its validation too
+                for trained in validator.ready(last=i == last or stopped):
                     best = _save(trained, files, kwargs, rows, best, board)
-                if collected.stopped:
+                if stopped:
                     break
         except BaseException:
             # Keep each iteration whose validation finished, as one env would have saved it before
@@ -298,7 +305,7 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                     break
                 best = _save(trained, files, kwargs, rows, best, board)
             raise
-    _close(task, cfg, files, rows, best, last)
+        _close(task, cfg, files, rows, best, stopped)
     return rows
 
 
@@ -332,11 +339,13 @@ def _train(
     )
 
 
-def _close(task: Task, cfg: DaggerConfig, files: RunFiles, rows: list[dict[str, Any]], best: int, last: int) -> None:
+def _close(
+    task: Task, cfg: DaggerConfig, files: RunFiles, rows: list[dict[str, Any]], best: int, stopped: bool
+) -> None:
     """The closing line, and the learning curve once the last iteration is done."""
-    if rows and len(rows) < last:
+    if stopped:
         tqdm.write(f"stopped after iteration {len(rows)}, as the person asked; --resume continues the run")
-    elif rows and last == cfg.iterations:
+    elif rows and len(rows) == cfg.iterations:
         plot_learning_curve(rows, files.models_dir / LEARNING_CURVE_FILE, title=f"DAgger on {task.name}")
         tqdm.write(
             f"done: {len(rows)} iterations; best is iteration {best} (validation success "
@@ -442,9 +451,8 @@ def _row(
     dataset: AggregatedDataset,
     fit: dict[str, Any],
     seconds: dict[str, float],
-    cpu_seconds: float,
 ) -> dict[str, Any]:
-    """An iteration's metrics row, before its validation."""
+    """An iteration's metrics row, before its validation (and its cpu_seconds)."""
     return {
         "iteration": iteration,
         "beta": beta,
@@ -468,7 +476,7 @@ def _row(
         # caches or its hyperthread sibling. With env processes it holds this iteration's
         # collection and training, and the part of the previous one's validation (its policy's
         # inference) that ran meanwhile.
-        "cpu_seconds": cpu_seconds,
+        "cpu_seconds": None,
     }
 
 
@@ -512,12 +520,11 @@ def _save(
 
 def run_name(task: Task, cfg: DaggerConfig) -> str:
     """The task and every setting that differs from the task's defaults, e.g. franka_pick-beta_base=0.3-seed=1."""
-    changed = [
-        f"{f.name}={getattr(cfg, f.name)}"
-        for f in fields(cfg)
-        if f.name not in RESUME_MAY_CHANGE + PATH_SETTINGS + ("tensorboard",) and getattr(cfg, f.name) != f.default
-    ]
-    return "-".join([task.name, *changed])
+    settings = {f.name: getattr(cfg, f.name) for f in fields(cfg) if getattr(cfg, f.name) != f.default}
+    if cfg.demos:  # by content, as in the run's identity
+        settings["demos"] = digest(Path(cfg.demos).read_bytes())[:12]
+    ignored = RESUME_MAY_CHANGE + PATH_SETTINGS + ("tensorboard",)
+    return "-".join([task.name, *(f"{k}={v}" for k, v in settings.items() if k not in ignored)])
 
 
 def _tensorboard(task: Task, cfg: DaggerConfig, done: int) -> SummaryWriter:
@@ -552,7 +559,7 @@ def dagger_main(task: Task, config: type[DaggerConfig], description: str, prog: 
             raise ValueError(problem)  # before anything is written
         run_dagger(task, cfg)
 
-    errors = (DatasetError, CheckpointError, ValueError, OSError, RunLockedError, FloatingPointError)
+    errors = (DatasetError, CheckpointError, ValueError, OSError, RunLockedError, FloatingPointError, WindowError)
     run_script(config, description, prog, train, errors)
 
 

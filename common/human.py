@@ -20,7 +20,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -38,16 +38,16 @@ class Controls:
 
     Attributes:
         held: names of the keys held down (pygame.key.name: "space", "up", "w", ...).
-        pressed: keys that went down since the last step.
+        was_taking_over: the takeover key was held at the last step.
         pointer: where the mouse is over the world view, as fractions (x, y) of its side, or None.
         dragging: a mouse button is held over the world view.
     """
 
     held: set[str] = field(default_factory=set)
-    pressed: set[str] = field(default_factory=set)
     toggled: set[str] = field(default_factory=set)  # keys pressed an odd number of times this episode
     pointer: tuple[float, float] | None = None
     dragging: bool = False
+    was_taking_over: bool = False
 
     @property
     def taking_over(self) -> bool:
@@ -85,6 +85,20 @@ def display_problem() -> str | None:
     return None
 
 
+class WindowError(RuntimeError):
+    """The window cannot open (a display that refuses, an unusable SDL video driver)."""
+
+
+class Script(Protocol):
+    """Posts key events for a person who is not there (TeachingWindow.before_step)."""
+
+    def begin(self) -> None:
+        """Start an iteration afresh."""
+
+    def __call__(self, window: TeachingWindow, info: dict[str, Any]) -> None:
+        """Post this step's events into `window`'s queue."""
+
+
 class TeachingWindow(gym.Wrapper):
     """The collection env, shown to a person in a window at `fps` steps per second.
 
@@ -100,24 +114,34 @@ class TeachingWindow(gym.Wrapper):
 
         self.pygame, self.teaching, self.fps = pygame, teaching, fps
         self.controls = Controls()
-        self.status: dict[str, Any] = {"iteration": 0}
-        self.before_step: Callable[[TeachingWindow, dict[str, Any]], None] | None = None
+        self.before_step: Script | None = None
         self.quit = self.paused = False
-        self.steps = self.takeovers = self.labels = 0
+        self.iteration = self.steps = self.takeovers = self.labels = 0
         self.driver = "student"
         self.obs: np.ndarray | None = None
         self.last_action: np.ndarray | None = None  # executed at the last step; None after a reset
-        pygame.display.init()
-        pygame.font.init()
-        self.screen = pygame.display.set_mode((WINDOW_SIDE + PANEL_WIDTH, WINDOW_SIDE))
+        try:
+            pygame.display.init()
+            pygame.font.init()
+            self.screen = pygame.display.set_mode((WINDOW_SIDE + PANEL_WIDTH, WINDOW_SIDE))
+        except pygame.error as e:
+            env.close()
+            raise WindowError(f"--expert: cannot open a window ({e})") from None
         pygame.display.set_caption("Teach the policy: hold space to take over")
         self.font = pygame.font.Font(None, 22)
         self.clock = pygame.time.Clock()
 
     def begin(self, iteration: int) -> None:
-        """Start the collection of `iteration`: its step and label counts start from zero."""
-        self.status["iteration"] = iteration
-        self.steps = self.labels = 0
+        """Start the collection of `iteration` afresh: no key held, its counts from zero.
+
+        Keys held or pressed while the student trained are dropped, so that an iteration plays
+        the same whether the run went on or was resumed before it.
+        """
+        self.iteration, self.steps, self.takeovers, self.labels = iteration, 0, 0, 0
+        self.controls = Controls()
+        self.pygame.event.clear()
+        if self.before_step is not None:
+            self.before_step.begin()
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         self.obs, info = self.env.reset(**kwargs)
@@ -135,7 +159,6 @@ class TeachingWindow(gym.Wrapper):
         """The person's action at this state: read the keys, draw the window, keep the pace."""
         if self.before_step is not None:
             self.before_step(self, info)
-        self.controls.pressed.clear()
         self._poll()
         while self.paused and not self.quit:
             self._draw()
@@ -158,7 +181,6 @@ class TeachingWindow(gym.Wrapper):
                 elif name == "p":
                     self.paused = not self.paused
                 self.controls.held.add(name)
-                self.controls.pressed.add(name)
                 self.controls.toggled ^= {name}
             elif event.type == pg.KEYUP:
                 self.controls.held.discard(pg.key.name(event.key))
@@ -168,8 +190,8 @@ class TeachingWindow(gym.Wrapper):
                 self.controls.pointer = (x / WINDOW_SIDE, y / WINDOW_SIDE) if inside else None
                 if event.type == pg.MOUSEBUTTONDOWN:
                     self.controls.dragging = inside
-                elif event.type == pg.MOUSEBUTTONUP:
-                    self.controls.dragging = False
+                elif event.type == pg.MOUSEBUTTONUP or not inside:
+                    self.controls.dragging = False  # a drag off the world view ends the takeover
 
     def _draw(self) -> None:
         pg = self.pygame
@@ -184,7 +206,7 @@ class TeachingWindow(gym.Wrapper):
         colour = (255, 160, 64) if self.driver == "person" else (160, 220, 160)
         lines = [
             ("PAUSED" if self.paused else f"driving: {self.driver}", colour),
-            (f"iteration {self.status['iteration']}", None),
+            (f"iteration {self.iteration}", None),
             (f"step {self.steps}", None),
             (f"takeovers {self.takeovers}", None),
             (f"labels {self.labels}", None),
@@ -208,7 +230,6 @@ class PersonGate:
 
     def __init__(self, window: TeachingWindow) -> None:
         self.window = window
-        self.was_taking_over = False
 
     def reset(self, seed: int) -> None:
         pass  # a key held across a new episode is still the same takeover
@@ -216,12 +237,13 @@ class PersonGate:
     def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
         if self.window.quit:
             raise StopCollection("the person quit")
-        held = self.window.controls.taking_over
+        controls = self.window.controls
+        held = controls.taking_over
         # With beta = 1 (behaviour cloning), or a switch coin that chose the expert, the proposed
         # action is the person's own: they drive, and the step is theirs to label.
         labelled = held or bool(np.array_equal(proposed, expert_action))
-        turn = Turn(expert_acts=held, labelled=labelled, takes_over=held and not self.was_taking_over)
-        self.was_taking_over = held
+        turn = Turn(expert_acts=held, labelled=labelled, takes_over=held and not controls.was_taking_over)
+        controls.was_taking_over = held
         self.window.takeovers += turn.takes_over
         self.window.labels += labelled
         return turn
@@ -246,20 +268,33 @@ class ScriptedPerson:
     Whenever the student drives off course, it holds the takeover key and the keys nearest to
     the privileged expert's action for `hold` steps, then lets go. Off course: the action executed
     at the last step differs from the expert's at the state before it by more than `tolerance`
-    in some component, in units of its bound (common/collection.py's action_distance).
+    in some component, in units of its bound (common/collection.py's action_distance). It also
+    takes over after `patience` steps without a takeover, so that a student on course still
+    gets labels and the iteration ends.
 
     Args:
         expert: the task's privileged expert.
         tolerance: how far off course the student may drive before the script takes over.
         hold: steps of each takeover.
-        quit_after: post Esc once this many steps are played (0: never).
+        patience: steps without a takeover after which it takes over anyway.
+        quit_after: post Esc once this many steps are played in the run (0: never).
     """
 
     def __init__(
-        self, expert: Callable[[dict[str, Any]], np.ndarray], tolerance: float = 0.5, hold: int = 5, quit_after: int = 0
+        self,
+        expert: Callable[[dict[str, Any]], np.ndarray],
+        tolerance: float = 0.5,
+        hold: int = 5,
+        patience: int = 100,
+        quit_after: int = 0,
     ) -> None:
-        self.expert, self.tolerance, self.hold, self.quit_after = expert, tolerance, hold, quit_after
-        self.left = self.played = 0
+        self.expert, self.tolerance, self.hold, self.patience = expert, tolerance, hold, patience
+        self.quit_after, self.played = quit_after, 0
+        self.begin()
+
+    def begin(self) -> None:
+        """Start an iteration: no key held, nothing seen."""
+        self.left = self.idle = 0
         self.wanted: np.ndarray | None = None  # the expert's action at the last state
         self.held: set[str] = set()
 
@@ -268,8 +303,9 @@ class ScriptedPerson:
         bound = window.action_space.high
         executed = window.last_action
         if self.left == 0 and self.wanted is not None and executed is not None:
-            if action_distance(executed, self.wanted, bound) > self.tolerance:
-                self.left = self.hold
+            if action_distance(executed, self.wanted, bound) > self.tolerance or self.idle >= self.patience:
+                self.left, self.idle = self.hold, 0
+        self.idle += self.left == 0
         self.wanted = self.expert(info)
         hold, press = window.teaching.keys_for(self.wanted, window.controls, bound)
         hold = {*TAKEOVER_KEYS, *hold} if self.left > 0 else set()

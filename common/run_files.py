@@ -222,7 +222,7 @@ class RunFiles:
         # A setting added after the run was saved is taken at the value that behaves as the run did.
         defaults = {f.name: f.default for f in fields(self.cfg)} | ADDED_SETTINGS
         for name, value in self.config.items():
-            if name in RESUME_MAY_CHANGE + PATH_SETTINGS:
+            if name in RESUME_MAY_CHANGE + PATH_SETTINGS + ("demos",):  # demos: by content, in the identity
                 continue
             if saved.get(name, defaults[name]) != value:
                 flag = "--" + name.replace("_", "-")

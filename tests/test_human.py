@@ -26,6 +26,9 @@ class KeyScript:
     def __init__(self, held, quit_at=None):
         self.held, self.quit_at, self.down = set(held), quit_at, False
 
+    def begin(self):
+        self.down = False
+
     def __call__(self, window, info):
         pg = window.pygame
         step = window.steps
@@ -125,3 +128,47 @@ def test_the_franka_keys_nearest_an_action_steer_along_it():
         steered = franka.steer(controls, {}, np.ones(4))
         assert np.dot(steered[:3], action[:3]) > 0.5 * np.linalg.norm(action[:3])
         assert np.sign(steered[3]) == np.sign(action[3])
+
+
+class QuitAtIteration(ScriptedPerson):
+    """The scripted person, who presses Esc at the first step of one iteration, before any label."""
+
+    def __init__(self, expert, iteration):
+        super().__init__(expert)
+        self.quit_iteration = iteration
+
+    def __call__(self, window, info):
+        if window.iteration == self.quit_iteration:
+            pg = window.pygame
+            pg.event.post(pg.event.Event(pg.KEYDOWN, key=pg.K_ESCAPE))
+            return
+        super().__call__(window, info)
+
+
+def _scripted_window(monkeypatch, script):
+    def make(*args, **kwargs):
+        window = open_window(*args, **kwargs)
+        window.before_step = script(TASK.make_expert(window.env))
+        return window
+
+    monkeypatch.setattr(dagger, "open_window", make)
+
+
+SCRIPTED = dict(expert="scripted", beta_schedule="constant", beta_base=0.0, fps=0.0, iterations=3)
+
+
+def test_a_resumed_scripted_run_repeats_the_uninterrupted_one(tmp_path):
+    whole = run_dagger(TASK, tiny_config(tmp_path / "whole", **SCRIPTED))
+    run_dagger(TASK, tiny_config(tmp_path / "parts", **SCRIPTED), stop_after=2)
+    parts = run_dagger(TASK, tiny_config(tmp_path / "parts", resume=True, **SCRIPTED))
+    for i in (1, 2, 3):
+        name = f"data/iter_{i:03d}.pkl"
+        assert (tmp_path / "whole" / name).read_bytes() == (tmp_path / "parts" / name).read_bytes(), name
+    assert [r["takeovers"] for r in whole] == [r["takeovers"] for r in parts]
+
+
+def test_a_quit_before_any_label_keeps_the_iteration_validating_in_env_processes(tmp_path, monkeypatch):
+    _scripted_window(monkeypatch, lambda expert: QuitAtIteration(expert, 3))
+    rows = run_dagger(TASK, tiny_config(tmp_path, num_envs=2, **(SCRIPTED | {"expert": "human"})))
+    assert [r["iteration"] for r in rows] == [1, 2], "iteration 2 validated beside iteration 3 and is saved"
+    assert json.loads((tmp_path / "models" / "run.json").read_text())["completed_iterations"] == 2
