@@ -118,6 +118,7 @@ def test_bad_collection_settings_name_their_flag(settings, message):
         Config(**settings)
 
 
+@pytest.mark.slow  # whole runs
 def test_demonstrations_are_iteration_ones_data_and_join_the_identity_by_content(tmp_path):
     demos = run_dagger(TASK, tiny_config(tmp_path / "demos", iterations=1, beta_schedule="constant", beta_base=1.0))
     shard = tmp_path / "demos" / "data" / "iter_001.pkl"

@@ -75,6 +75,7 @@ def test_a_quit_ends_the_collection_and_keeps_what_was_labelled():
     assert run.stopped and len(run.images) == 3 and run.takeovers == 1
 
 
+@pytest.mark.slow  # whole runs
 def test_a_run_taught_by_a_quitting_person_saves_the_iteration_and_resumes(tmp_path, monkeypatch):
     def scripted(quit_after):
         def make(*args, **kwargs):
@@ -97,6 +98,7 @@ def test_a_run_taught_by_a_quitting_person_saves_the_iteration_and_resumes(tmp_p
     assert manifest["config"]["expert"] == "human" and manifest["completed_iterations"] == 3
 
 
+@pytest.mark.slow  # whole runs
 def test_without_a_display_human_teaching_ends_with_one_line_and_writes_nothing(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     command = [
@@ -157,6 +159,7 @@ def _scripted_window(monkeypatch, script):
 SCRIPTED = dict(expert="scripted", beta_schedule="constant", beta_base=0.0, fps=0.0, iterations=3)
 
 
+@pytest.mark.slow  # whole runs
 def test_a_resumed_scripted_run_repeats_the_uninterrupted_one(tmp_path):
     whole = run_dagger(TASK, tiny_config(tmp_path / "whole", **SCRIPTED))
     run_dagger(TASK, tiny_config(tmp_path / "parts", **SCRIPTED), stop_after=2)
@@ -167,6 +170,7 @@ def test_a_resumed_scripted_run_repeats_the_uninterrupted_one(tmp_path):
     assert [r["takeovers"] for r in whole] == [r["takeovers"] for r in parts]
 
 
+@pytest.mark.slow  # whole runs
 def test_a_quit_before_any_label_keeps_the_iteration_validating_in_env_processes(tmp_path, monkeypatch):
     _scripted_window(monkeypatch, lambda expert: QuitAtIteration(expert, 3))
     rows = run_dagger(TASK, tiny_config(tmp_path, num_envs=2, **(SCRIPTED | {"expert": "human"})))
