@@ -77,7 +77,7 @@ METHODS = {  # name -> what it changes in the task's default training config
     # about to be executed (the mixture's) is off by more than half an action bound in some component.
     "dagger_gated": {"gate_threshold": 0.5},
 }
-CURVE_METHODS = ("bc", "dagger_blend")
+CURVE_METHODS = ("bc", "dagger_blend", "dagger_gated")
 SWEEP_BASES = (0.0, 0.3, 0.5, 0.7, 0.9)
 # Training settings of --quick: enough to run every step of the pipeline, not to learn anything.
 QUICK_TRAINING = {
@@ -370,7 +370,7 @@ class TaskBench:
             "training_config": {k: v for k, v in asdict(self.base).items() if k not in NOT_SETTINGS},
             "test_seeds": [0, cfg.test_episodes - 1],
             "methods": methods,
-            "dagger_vs_bc": {m: versus(methods[m], methods["bc"]) for m in ("dagger_blend", "dagger_switch")},
+            "dagger_vs_bc": {m: versus(methods[m], methods["bc"]) for m in methods if m.startswith("dagger_")},
             "curves": {"episodes_per_seed": cfg.curve_episodes, "expert_states": len(states), **curves},
             "beta_sweep": sweep,
             "costs": costs,

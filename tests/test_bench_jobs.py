@@ -36,12 +36,12 @@ def test_two_jobs_at_once_train_the_runs_of_one_at_a_time(tmp_path, capsys):
     assert numbers(two) == numbers(one)
     assert_same_runs(one_work, two_work)
     printed = capsys.readouterr().out
-    # Off a terminal: a line per start, iteration and end of each of the 11 runs, then the total.
-    assert printed.count(": training ") == 11 and printed.count(": iteration 2/2") == 11
-    assert printed.count(": done in ") == 11 and "11/11 runs done, 0 running, 0 failed" in printed
+    # Off a terminal: a line per start, iteration and end of each of the 13 runs, then the total.
+    assert printed.count(": training ") == 13 and printed.count(": iteration 2/2") == 13
+    assert printed.count(": done in ") == 13 and "13/13 runs done, 0 running, 0 failed" in printed
     assert "iter   1 |" not in printed  # a run's own output goes to its log
     logs = sorted((two_work / "path2d").glob(f"*/{cache.LOG_FILE}"))
-    assert len(logs) == 11 and all("done: 2 iterations" in log.read_text() for log in logs)
+    assert len(logs) == 13 and all("done: 2 iterations" in log.read_text() for log in logs)
 
 
 def test_a_failed_run_is_reported_with_its_log_and_the_others_are_trained(tmp_path, capsys):

@@ -102,6 +102,7 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_
     _check_rate(methods["expert"])
     assert methods["expert"]["successes"] == 6  # the APF expert reaches the goal from every test start
     prefixes = {"bc": "constant1-", "dagger_blend": "exponential0.9-blend-", "dagger_switch": "exponential0.9-switch-"}
+    prefixes["dagger_gated"] = "exponential0.9-blend-"
     for method, prefix in prefixes.items():
         assert [s["seed"] for s in methods[method]["seeds"]] == [0, 1]
         for s in methods[method]["seeds"]:
@@ -109,7 +110,7 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_
             assert s["run"].startswith(prefix) and s["wall_seconds"] > 0
         assert 0.0 <= methods[method]["success_rate_mean"] <= 1.0
         assert methods[method]["pooled_episodes"] == 12
-    assert set(t["dagger_vs_bc"]) == {"dagger_blend", "dagger_switch"}
+    assert set(t["dagger_vs_bc"]) == {"dagger_blend", "dagger_switch", "dagger_gated"}
     assert all(isinstance(v["inside_noise"], bool) for v in t["dagger_vs_bc"].values())
     for method in run.CURVE_METHODS:
         rows = t["curves"][method]
@@ -128,8 +129,8 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_
     printed = capsys.readouterr().out
     assert "dagger_blend - bc" in printed and "expert         6/6" in printed
     assert "franka_pick" not in printed  # the summary shows only the tasks this call measured
-    # 3 methods x 2 seeds, the sweep's other 4 b (b = 0.9 is DAgger blend's seed 0), the retrain run.
-    assert printed.count(": training ") == 11
+    # 4 methods x 2 seeds, the sweep's other 4 b (b = 0.9 is DAgger blend's seed 0), the retrain run.
+    assert printed.count(": training ") == 13
 
     # A second run trains nothing and, evaluating the same weights on the same seeds, finds the same numbers.
     weights = {p: p.stat().st_mtime_ns for p in (tmp_path / "work").rglob("*.pth")}
