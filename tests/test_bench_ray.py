@@ -32,7 +32,7 @@ def test_quick_benchmark_on_local_ray_gives_the_numbers_of_one_machine(tmp_path,
     on_ray, ray_work = quick(tmp_path, "ray", "--ray", "local")
     printed = capsys.readouterr().out
     assert "path2d bc seed 1: training constant1-blend-warm10-seed1-" in printed
-    assert ", resuming after iteration 1" in printed and "11/11 runs done, 0 running, 0 failed" in printed
+    assert ", resuming after iteration 1" in printed and "13/13 runs done, 0 running, 0 failed" in printed
     log = (cache.folder(started) / cache.LOG_FILE).read_text()
     assert "resuming after iteration 1 with 30 samples" in log and "done: 2 iterations" in log
     one, one_work = quick(tmp_path, "jobs1", "--jobs", "1")
