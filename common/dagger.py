@@ -207,13 +207,7 @@ def collect(
     stopped = False
     while len(images) < steps:
         a_star = expert(info)
-        if beta >= 1.0:
-            action, w = a_star, 1.0
-        elif mixing == "switch":
-            w = float(rng.random() < beta)
-            action = a_star if w else act(obs, info)
-        else:
-            action, w = beta * a_star + (1.0 - beta) * act(obs, info), beta
+        action, w = _mixture(a_star, act, obs, info, beta=beta, mixing=mixing, rng=rng)
         try:
             turn = gate(action, a_star)
         except StopCollection:
@@ -244,6 +238,25 @@ def collect(
         dict(phases),
         stopped,
     )
+
+
+def _mixture(
+    a_star: np.ndarray,
+    act: Actor | None,
+    obs: np.ndarray,
+    info: dict[str, Any],
+    *,
+    beta: float,
+    mixing: str,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, float]:
+    """pi_i's action at a state where the expert would take `a_star`, and the expert's weight in it."""
+    if beta >= 1.0:
+        return a_star, 1.0
+    if mixing == "switch":
+        w = float(rng.random() < beta)
+        return (a_star if w else act(obs, info)), w
+    return beta * a_star + (1.0 - beta) * act(obs, info), beta
 
 
 def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> list[dict[str, Any]]:
