@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.patches import Rectangle
 
 from common.plots import save_png, subplots
-from path2d.layout import Layout
 
 
 def _with_interval(ax, x: list[float], rows: list[dict[str, Any]], label: str) -> None:
@@ -77,17 +76,21 @@ def plot_train_cost(runs: dict[str, list[dict[str, Any]]], path: Path, title: st
     save_png(fig, path)
 
 
-def plot_visits(positions: dict[str, np.ndarray], layout: Layout, path: Path, title: str) -> None:
-    """Heatmaps of the visited robot positions (n, 2) over path2d's `layout`, one panel per driver."""
+def plot_visits(positions: dict[str, np.ndarray], draw_world: Callable[[Any], float], path: Path, title: str) -> None:
+    """Heatmaps of the visited robot positions (n, 2) over the task's world, one panel per driver.
+
+    Args:
+        positions: driver -> its positions.
+        draw_world: the task's Task.draw_world: draws the world on an Axes and returns its side.
+        path: PNG to write.
+        title: figure title.
+    """
     fig, axes = subplots(len(positions), figsize=(4 * len(positions), 4))
-    size = layout.world_size
-    edges = np.linspace(0.0, size, 51)
     for ax, (name, xy) in zip(axes, positions.items(), strict=True):
+        size = draw_world(ax)
+        edges = np.linspace(0.0, size, 51)
         counts, _, _ = np.histogram2d(xy[:, 1], xy[:, 0], bins=(edges, edges))
         # Unvisited cells stay white; a log scale keeps the rarely visited ones visible.
         ax.imshow(np.ma.masked_equal(np.log1p(counts), 0), extent=(0, size, size, 0), cmap="viridis")
-        for x, y, w, h in layout.solids():
-            ax.add_patch(Rectangle((x, y), w, h, fill=False, edgecolor="tab:blue"))
-        ax.plot(*layout.goal, marker="o", color="k", ms=8)
         ax.set(title=f"{title}: {name}", xlabel="x", ylabel="y", xlim=(0, size), ylim=(size, 0))
     save_png(fig, path)

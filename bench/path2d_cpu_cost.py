@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, replace
 
 from bench.cache import Run, settings_key
 from bench.evaluation import Evaluation, play_all
-from bench.jobs import TrainingError, Workers, changed_settings, train_seeds, usable_cores
+from bench.jobs import TrainingError, changed_settings, train_seeds, usable_cores
 from bench.stats import wilson_interval
 from common.checkpoint import CheckpointError
 from common.cli import arg, check_minimum, guarded, parse_config
@@ -78,14 +78,13 @@ def main() -> None:
         env, expert = run.cfg.task_kwargs()[:2]
         return Evaluation(TASK.name, env, expert, str(run.models_dir / "best.pth"), tuple(range(cfg.test_episodes)))
 
-    with Workers(cfg.jobs, 1) as workers:
-        runs = train_seeds(TASK.name, cfg.training(), cfg.seeds, Path(cfg.work_dir), workers)
-        every = [run for setting_runs in runs.values() for run in setting_runs]
-        for run in every:
-            if any("cpu_seconds" not in row for row in run.rows):
-                raise ValueError(f"{run.models_dir}: trained before CPU seconds were recorded; delete {run.name}")
-        played = play_all([test(run) for run in every], workers)
-        wins_of = {run.models_dir: sum(e.success for e in p.episodes) for run, p in zip(every, played, strict=True)}
+    runs = train_seeds(TASK.name, cfg.training(), cfg.seeds, Path(cfg.work_dir), cfg.jobs, threads=1)
+    every = [run for setting_runs in runs.values() for run in setting_runs]
+    for run in every:
+        if any("cpu_seconds" not in row for row in run.rows):
+            raise ValueError(f"{run.models_dir}: trained before CPU seconds were recorded; delete {run.name}")
+    played = play_all([test(run) for run in every], cfg.jobs, threads=1)
+    wins_of = {run.models_dir: sum(e.success for e in p.episodes) for run, p in zip(every, played, strict=True)}
 
     print(f"\n{cfg.test_episodes} test episodes per run (seeds 0-{cfg.test_episodes - 1}); one torch thread per run")
     print(f"{'training':<34} {'CPU s per seed':<24} {'mean':>6} {'successes per seed':<22} {'pooled':>8}  Wilson 95%")

@@ -4,8 +4,10 @@
     python -m bench.run --ray local    # a Ray instance on this machine, for this call only
 
 Each Ray task trains one iteration of one run. The driver, the machine that runs bench.run and
-holds the cache, sends the task the files that resuming the run reads, as bytes: its manifest,
-metrics, optimizer state, the last and the best model_N.pth and every dataset shard. The task
+holds the cache, sends the task the files that resuming the run reads (common.run_files.
+resume_reads: its manifest, metrics, optimizer state, the last and the best model_N.pth and every
+dataset shard) through Ray's object store, where each shard is put once per call: a node that
+trains the run's next iteration reads the shards it already holds from its own store. The task
 writes them into a temporary folder on its worker, calls run_dagger on it (resume, stop_after the
 next iteration) and returns every file that the iteration wrote or changed, with what it printed.
 The driver writes those into the run's cache folder, each atomically and the manifest last,
@@ -16,33 +18,37 @@ an interrupted call resumes every run from there, with --ray or without.
 
 A task asks for --threads-per-run CPUs, and a GPU with --device cuda, and trains with as many
 torch threads (and OMP_NUM_THREADS), so that its weights are those that --jobs gives on one
-machine. The project's packages travel with the job (runtime_env py_modules): each machine needs
-only the requirements installed. The driver keeps as many runs going as the cluster has room for,
+machine. The shared packages and those of the tasks travel with the job (runtime_env py_modules):
+each machine needs only the requirements installed. The driver keeps as many runs going as the cluster has room for,
 so that the progress lines show the runs that train and not those that wait; Ray places the tasks.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import logging
+import os
 import shutil
+import sys
 import tempfile
 import time
-from dataclasses import dataclass, replace
+import traceback
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import ray
 import torch
 
 from bench import cache
-from bench.jobs import POLL_SECONDS, Board, Failure, Job, one_line, train_here, usable_cores
-from common.cli import PROJECT_PACKAGES
+from bench.jobs import POLL_SECONDS, Failure, Job, Progress, log_header, usable_cores
 from common.dagger import DaggerConfig
-from common.dataset import shard_path
 from common.fileio import atomic_write_bytes
-from common.run_files import MANIFEST_FILE, METRICS_FILE, OPTIMIZER_FILE
+from common.run_files import MANIFEST_FILE, resume_reads
+from common.task import load_task
 
 RETRIES = 3  # tries of an iteration beyond the first whose worker or node died
 MANIFEST = f"models/{MANIFEST_FILE}"  # the files of a run by their path in its folder: models/..., data/...
@@ -55,19 +61,29 @@ def _relocated(manifest: bytes, cfg: DaggerConfig) -> bytes:
     return json.dumps(content, indent=2).encode()
 
 
-def _resume_files(cfg: DaggerConfig) -> dict[str, bytes]:
-    """The files of the run in `cfg`'s cache folder that resuming it reads; none for a run to start anew."""
-    same, done = cache.progress(cfg)
-    if not same:
-        return {}
-    folder = cache.folder(cfg)
-    manifest = (folder / MANIFEST).read_bytes()
-    names = [MANIFEST]
-    if done:
-        best = json.loads(manifest)["best_iteration"]
-        names += [f"models/{n}" for n in (METRICS_FILE, OPTIMIZER_FILE, f"model_{done}.pth", f"model_{best}.pth")]
-        names += [str(shard_path("data", i)) for i in range(1, done + 1)]
-    return {name: (folder / name).read_bytes() for name in dict.fromkeys(names)}
+@contextlib.contextmanager
+def _output_to(path: Path) -> Iterator[None]:
+    """Send this process's stdout and stderr, Python's and C's alike (PyBullet prints from C), to the end of `path`."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with path.open("ab") as log:
+            os.dup2(log.fileno(), 1)
+            os.dup2(log.fileno(), 2)
+            yield
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        for fd, copy in zip((1, 2), saved, strict=True):
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+def _one_line(error: BaseException) -> str:
+    """An error's type and the first line of its message."""
+    return f"{type(error).__name__}: {str(error).strip()}".splitlines()[0][:200]
 
 
 class Outcome(NamedTuple):
@@ -86,25 +102,35 @@ class Outcome(NamedTuple):
     error: str | None
 
 
-def train_iteration(task: str, cfg: DaggerConfig, files: dict[str, bytes], threads: int) -> Outcome:
+def train_iteration(job: Job, files: dict[str, Any], threads: int) -> Outcome:
     """Train the next iteration of a run in a temporary folder: the body of a Ray task.
 
     Args:
-        task: the task's name.
-        cfg: the run's settings.
-        files: the run's files so far (`_resume_files`).
+        job: the run.
+        files: the run's files so far, by their path in its folder, as bytes or object refs.
         threads: torch threads.
     """
     torch.set_num_threads(threads)
+    cfg = job.cfg
     with tempfile.TemporaryDirectory(prefix="dagger-run-") as tmp:
-        run = Path(tmp) / cache.folder(cfg).name  # named as in the cache, for the lines the run prints
+        run = Path(tmp) / job.folder.name  # named as in the cache, for the lines the run prints
         here = replace(cfg, models_dir=str(run / "models"), data_dir=str(run / "data"))
-        sent = {name: _relocated(data, here) if name == MANIFEST else data for name, data in files.items()}
+        sent = {name: data if isinstance(data, bytes) else ray.get(data) for name, data in files.items()}
+        sent = {name: _relocated(data, here) if name == MANIFEST else data for name, data in sent.items()}
         for name, data in sent.items():
             atomic_write_bytes(run / name, data)
         done = cache.progress(here)[1]
+        run.mkdir(exist_ok=True)
+        log = run / cache.LOG_FILE
+        log.write_bytes(log_header(job, done))
         start = time.perf_counter()
-        error = train_here(task, here, stop_after=done + 1)
+        error = None
+        with _output_to(log):
+            try:
+                cache.train(load_task(job.task), here, stop_after=done + 1)
+            except Exception as e:  # any error of one run is reported, and the others go on
+                traceback.print_exc()
+                error = _one_line(e)
         seconds = time.perf_counter() - start
         written = {}
         if error is None:
@@ -113,7 +139,7 @@ def train_iteration(task: str, cfg: DaggerConfig, files: dict[str, bytes], threa
                 name, data = str(path.relative_to(run)), path.read_bytes()
                 if sent.get(name) != data:
                     written[name] = data
-        return Outcome(written, (run / cache.LOG_FILE).read_bytes(), seconds, error)
+        return Outcome(written, log.read_bytes(), seconds, error)
 
 
 @dataclass
@@ -124,17 +150,26 @@ class _Active:
     resumed_after: int  # its iterations complete when this call took it up
     done: int
     seconds: float = 0.0  # its tasks' training time so far
+    shards: dict[str, Any] = field(default_factory=dict)  # data/... -> its object ref: a shard never changes
 
+    def files(self) -> dict[str, Any]:
+        """What resuming the run reads, by path in its folder: the shards as object refs, put once each."""
+        folder = self.job.folder
+        names = [str(path.relative_to(folder)) for path in resume_reads(Path(self.job.cfg.models_dir), folder / "data")]
+        for name in names:
+            if name.startswith("data/") and name not in self.shards:
+                self.shards[name] = ray.put((folder / name).read_bytes())
+        return {name: self.shards.get(name) or (folder / name).read_bytes() for name in names}
 
-def _keep(active: _Active, outcome: Outcome) -> None:
-    """Write an iteration's files into the run's cache folder, the manifest last, and its output into train.log."""
-    folder = active.job.folder
-    folder.mkdir(parents=True, exist_ok=True)
-    with active.job.log.open("ab") as log:
-        log.write(outcome.log)
-    for name in sorted(outcome.files, key=lambda n: n == MANIFEST):
-        data = outcome.files[name]
-        atomic_write_bytes(folder / name, _relocated(data, active.job.cfg) if name == MANIFEST else data)
+    def keep(self, outcome: Outcome) -> None:
+        """Write an iteration's files into the run's cache folder, the manifest last, and its output into train.log."""
+        folder = self.job.folder
+        folder.mkdir(parents=True, exist_ok=True)
+        with self.job.log.open("ab") as log:
+            log.write(outcome.log)
+        for name in sorted(outcome.files, key=lambda n: n == MANIFEST):
+            data = outcome.files[name]
+            atomic_write_bytes(folder / name, _relocated(data, self.job.cfg) if name == MANIFEST else data)
 
 
 def _gpus(job: Job) -> int:
@@ -151,14 +186,14 @@ def _room(threads: int, gpus: int) -> int:
     return max(1, room)
 
 
-def _connect(address: str, threads: int) -> None:
+def _connect(address: str, threads: int, tasks: set[str]) -> None:
     """Join the cluster at `address` (auto, HOST:PORT), or start one on this machine for `local`."""
     # A local instance has room for one task at least, however many threads it asks for.
     local = {"num_cpus": max(usable_cores(), threads), "include_dashboard": False}
     ray.init(
         **(local if address == "local" else {"address": address}),
         runtime_env={
-            "py_modules": [importlib.import_module(name) for name in PROJECT_PACKAGES],
+            "py_modules": [importlib.import_module(name) for name in sorted({"common", "bench", *tasks})],
             "env_vars": {"OMP_NUM_THREADS": str(threads)},
         },
         log_to_driver=False,  # a run's output goes to its train.log, not between the progress lines
@@ -166,26 +201,26 @@ def _connect(address: str, threads: int) -> None:
     )
 
 
-def run_on_ray(jobs: list[Job], board: Board, address: str, threads: int) -> list[Failure]:
-    """Train the jobs on a Ray cluster, one task per iteration.
+def run_on_ray(jobs: list[Job], progress: Progress, address: str, threads: int) -> list[Failure]:
+    """Train the jobs on a Ray cluster, one task per iteration; a bench.jobs `Runner`.
 
     Args:
         jobs: the runs, started in this order.
-        board: told of every start, iteration and end.
+        progress: told of every start, iteration and end.
         address: the cluster: auto, HOST:PORT, or local.
         threads: CPUs and torch threads of each task.
 
     Returns:
         The jobs that failed. An interrupted call leaves the others resumable.
     """
-    _connect(address, threads)
+    _connect(address, threads, {job.task for job in jobs})
     try:
         remote = ray.remote(max_retries=RETRIES)(train_iteration)
         waiting, running, failures = list(jobs), {}, []
 
         def submit(active: _Active) -> None:
             task = remote.options(num_cpus=threads, num_gpus=_gpus(active.job))
-            running[task.remote(active.job.task, active.job.cfg, _resume_files(active.job.cfg), threads)] = active
+            running[task.remote(active.job, active.files(), threads)] = active
 
         while waiting or running:
             while waiting and len(running) < _room(threads, _gpus(waiting[0])):
@@ -195,7 +230,7 @@ def run_on_ray(jobs: list[Job], board: Board, address: str, threads: int) -> lis
                     for sub in ("models", "data"):
                         if (job.folder / sub).exists():
                             shutil.rmtree(job.folder / sub)
-                board.start(job, done)
+                progress.start(job, done)
                 submit(_Active(job, done, done))
             ready, _ = ray.wait(list(running), num_returns=1, timeout=POLL_SECONDS)
             for ref in ready:
@@ -203,22 +238,21 @@ def run_on_ray(jobs: list[Job], board: Board, address: str, threads: int) -> lis
                 try:
                     outcome = ray.get(ref)
                 except ray.exceptions.RayError as e:  # its worker or node died, every try
-                    reason = one_line(e)
+                    reason = _one_line(e)
                 else:
-                    _keep(active, outcome)
+                    active.keep(outcome)
                     reason = outcome.error
                 if reason is None:
                     active.done += 1
                     active.seconds += outcome.seconds
-                    board.advance(active.job, active.done)
+                    progress.advance(active.job, active.done)
                     if active.done < active.job.cfg.iterations:
                         submit(active)
                         continue
                     cache.write_timing(active.job.cfg, active.seconds, active.resumed_after)
                 else:
                     failures.append(Failure(active.job, reason))
-                board.end(active.job, reason)
-            board.redraw()
+                progress.end(active.job, reason)
         return failures
     finally:
         ray.shutdown()

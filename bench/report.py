@@ -141,3 +141,50 @@ def summary(results: dict[str, Any]) -> str:
                 f"({s['ours'] / s['stock']:.1f}x)"
             )
     return "\n".join(lines)
+
+
+def readme_table(name: str, entry: dict[str, Any]) -> str:
+    """A task's short results table for the README: each method's successes per training seed."""
+    rows = [
+        f"| {name}, {entry['test_seeds'][1] + 1} test episodes | successes per seed | rate | pooled Wilson 95% |",
+        "| --- | --- | --- | --- |",
+    ]
+    for method, r in entry["methods"].items():
+        counts = " ".join(f"{s['successes']}/{s['episodes']}" for s in r.get("seeds", [r]))
+        low, high = r.get("pooled_wilson95", r.get("wilson95"))
+        rows.append(f"| {method} | {counts} | {_rate(r)} | [{low:.3f}, {high:.3f}] |")
+    return "\n".join(rows)
+
+
+def generated_parts(results: dict[str, Any]) -> dict[str, str]:
+    """What bench.run writes into the docs from results.json, by marker: per task a README table, a RESULTS summary."""
+    parts = {}
+    for name, entry in results["tasks"].items():
+        parts[f"results table {name}"] = readme_table(name, entry)
+        parts[f"results summary {name}"] = "```\n" + summary({"tasks": {name: entry}}).strip("\n") + "\n```"
+    return parts
+
+
+def _marked(key: str) -> tuple[str, str]:
+    return f"<!-- bench.run: {key} -->", f"<!-- end of {key} -->"
+
+
+def write_generated(path: Path, parts: dict[str, str]) -> None:
+    """Replace, atomically, the lines between each pair of markers in `path` that `parts` has a key for."""
+    text = old = path.read_text()
+    for key, part in parts.items():
+        begin, end = _marked(key)
+        if begin in text and end in text:
+            head, rest = text.split(begin, 1)
+            text = f"{head}{begin}\n{part}\n{end}{rest.split(end, 1)[1]}"
+    if text != old:
+        atomic_write_bytes(path, text.encode())
+
+
+def generated_in(path: Path, key: str) -> str | None:
+    """The lines between `key`'s markers in `path`, or None where it has none."""
+    begin, end = _marked(key)
+    text = path.read_text()
+    if begin not in text or end not in text:
+        return None
+    return text.split(begin, 1)[1].split(end, 1)[0].strip("\n")

@@ -10,9 +10,11 @@ franka_pick.dagger_franka.Config) with only what a comparison varies changed: be
 of expert labels; DAgger mixes with blend or switch; the sweep varies b; the cost comparison
 retrains from scratch. Training seed s is --seed s, so seed 0 is the committed default run.
 
-A call first plans every run that its tasks need, then trains those missing (bench/jobs.py:
---jobs processes at once, each with --threads-per-run torch threads, its output in its own
-train.log; or Ray tasks with --ray), then evaluates them. The weights depend on
+A task is its package: --tasks NAME measures the task of NAME.task (common/task.py), by default
+every folder of the repository that holds a task.py. A call first plans every run that its tasks
+need, then trains those missing (bench/jobs.py: --jobs training commands at once, each with
+--threads-per-run torch threads, its output in its own train.log; or Ray tasks with --ray), then
+evaluates them. The weights depend on
 --threads-per-run, not on --jobs or --ray. Each run is cached under --work-dir in a folder named
 by a hash of its settings (bench/cache.py). A run whose run.json says it completed with those
 settings is reused; an unfinished one is resumed; so a rerun, or one after a kill, trains only
@@ -24,6 +26,8 @@ numbers depend on --threads-per-run, not on --jobs. With --ray they are played o
 Test episodes use seeds 0..N-1, below the validation and collection seeds of training. Writes
 OUT/results.json (every number, and per task the date, command line, machine and settings of
 the call that evaluated it; a call updates only its own tasks; bench/report.py) and OUT/*.png.
+Into docs/results, the default, it also rewrites the generated tables of README.md and
+docs/RESULTS.md, between their `<!-- bench.run: ... -->` markers.
 A cached run's training and wall times are those of the call that trained it.
 """
 
@@ -53,21 +57,22 @@ import torch
 
 from bench import figures
 from bench.cache import NOT_SETTINGS, Run, load, place
+from bench.env_speed import OURS, STOCK, compare
 from bench.evaluation import Evaluation, Played, play_all, torch_threads
-from bench.franka_render_speed import OURS, STOCK, compare
-from bench.jobs import Job, Runner, TrainingError, Workers, train_all, usable_cores
+from bench.jobs import Job, Runner, TrainingError, train_all, train_locally, usable_cores
 from bench.probes import describe
-from bench.report import machine, read_results, summary, update_results
+from bench.report import generated_parts, machine, read_results, summary, update_results, write_generated
 from bench.stats import across_seeds, pool_curves, versus
-from bench.tasks import TASKS, TaskSpec
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
 from common.dagger import DaggerConfig, check_test_episodes
 from common.dataset import AggregatedDataset, DatasetError
 from common.rollout import resolve_device
+from common.task import ROOT, Task, load_task, task_names
 from common.train import mse
 
 PROG = "python -m bench.run"
+DOCS_RESULTS = ROOT / "docs" / "results"  # the default --out, whose tables README.md and docs/RESULTS.md show
 LOCAL_ONLY = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # "0": Ray binds 127.0.0.1, as it does on a laptop
 METHODS = {  # name -> what it changes in the task's default training config
     "bc": {"beta_schedule": "constant", "beta_base": 1.0},
@@ -104,7 +109,7 @@ QUICK_BENCH = {
 class Config:
     """Reproduce the README's results."""
 
-    tasks: str = arg(",".join(TASKS), "comma-separated tasks to measure")
+    tasks: str = arg(",".join(task_names()), "comma-separated tasks to measure, each a package NAME with NAME.task")
     out: str = arg("", "folder of results.json and the figures (empty: docs/results, or WORK_DIR/quick with --quick)")
     work_dir: str = arg("data/bench", "cache of training runs, one folder per run")
     test_episodes: int = arg(200, "held-out test episodes per policy, seeds 0..N-1")
@@ -129,7 +134,7 @@ class Config:
     )
     ray: str = arg(
         "",
-        "train the runs as Ray tasks instead (pip install -r requirements-ray.txt): the cluster's address "
+        "train the runs as Ray tasks instead (pip install -e '.[ray]'): the cluster's address "
         "HOST:PORT, auto (the cluster this machine belongs to) or local (a new Ray instance on this machine)",
     )
     quick: bool = arg(
@@ -145,9 +150,13 @@ class Config:
                 setattr(self, name, value)
         # A smoke check's numbers mean nothing: by default they stay out of docs/.
         self.out = self.out or (str(Path(self.work_dir) / "quick") if self.quick else "docs/results")
-        unknown = sorted(set(self.task_names) - set(TASKS))
-        if unknown or not self.task_names:
-            raise ValueError(f"--tasks must name some of {', '.join(TASKS)}, got {self.tasks!r}")
+        if not self.task_names:
+            raise ValueError(f"--tasks must name one task or more, got {self.tasks!r}")
+        for name in self.task_names:
+            try:
+                load_task(name)
+            except ValueError as e:
+                raise ValueError(f"--tasks: {e}") from None
         check_minimum(
             self,
             1,
@@ -182,9 +191,9 @@ class Config:
         return list(dict.fromkeys(name for name in self.tasks.split(",") if name))
 
 
-def base_config(spec: TaskSpec, cfg: Config) -> DaggerConfig:
+def base_config(task: Task, cfg: Config) -> DaggerConfig:
     """The task's default training config (shrunk with --quick) that every run of the benchmark varies."""
-    return replace(spec.config(), progress=False, device=cfg.device, **(QUICK_TRAINING if cfg.quick else {}))
+    return replace(task.config()(), progress=False, device=cfg.device, **(QUICK_TRAINING if cfg.quick else {}))
 
 
 class RunPlan(NamedTuple):
@@ -209,12 +218,12 @@ class RunPlan(NamedTuple):
         )
 
 
-def plan(spec: TaskSpec, cfg: Config) -> RunPlan:
-    """The runs that measuring `spec`'s task needs: its default config with what each comparison varies."""
-    base = base_config(spec, cfg)
+def plan(task: Task, cfg: Config) -> RunPlan:
+    """The runs that measuring `task` needs: its default config with what each comparison varies."""
+    base = base_config(task, cfg)
 
     def run(seed: int, **changes: Any) -> DaggerConfig:
-        return place(spec.task.name, replace(base, seed=seed, **changes), Path(cfg.work_dir))
+        return place(task.name, replace(base, seed=seed, **changes), Path(cfg.work_dir))
 
     return RunPlan(
         methods={method: [run(s, **changes) for s in range(cfg.train_seeds)] for method, changes in METHODS.items()},
@@ -225,17 +234,17 @@ def plan(spec: TaskSpec, cfg: Config) -> RunPlan:
     )
 
 
-def runner(cfg: Config, workers: Workers) -> Runner:
-    """What trains the runs: the processes on this machine, or Ray tasks with --ray."""
+def runner(cfg: Config) -> Runner:
+    """What trains the runs: the training commands on this machine, or Ray tasks with --ray."""
     if not cfg.ray:
-        return workers.train
+        return functools.partial(train_locally, parallel=cfg.jobs, threads=cfg.threads_per_run)
     try:
         if cfg.ray == "local":
             # Ray reads this on import: a cluster of this machine alone listens on the loopback address only.
             os.environ.setdefault(LOCAL_ONLY, "0")
         from bench import ray_runs  # Ray is an optional dependency (requirements-ray.txt)
     except ModuleNotFoundError as e:
-        raise ValueError(f"--ray needs {e.name}: pip install -r requirements-ray.txt") from None
+        raise ValueError(f"--ray needs {e.name}: pip install -e '.[ray]'") from None
     return functools.partial(ray_runs.run_on_ray, address=cfg.ray, threads=cfg.threads_per_run)
 
 
@@ -246,14 +255,14 @@ class TaskBench:
     and handed to `measure`.
 
     Args:
-        spec: the task.
+        task: the task.
         cfg: the call's settings.
         runs_plan: the task's runs, all trained.
     """
 
-    def __init__(self, spec: TaskSpec, cfg: Config, runs_plan: RunPlan) -> None:
-        self.spec, self.cfg = spec, cfg
-        self.base = base_config(spec, cfg)
+    def __init__(self, task: Task, cfg: Config, runs_plan: RunPlan) -> None:
+        self.task, self.cfg = task, cfg
+        self.base = base_config(task, cfg)
         self.kwargs = self.base.task_kwargs()
         self.device = resolve_device(cfg.device)
         self.work_dir = Path(cfg.work_dir)
@@ -278,7 +287,7 @@ class TaskBench:
     def evaluation(self, model: Path | None, episodes: int, keep_states: bool = False) -> Evaluation:
         """A checkpoint (the expert when None) on seeds 0..episodes-1."""
         return Evaluation(
-            self.spec.task.name,
+            self.task.name,
             self.kwargs.env,
             self.kwargs.expert,
             str(model or ""),
@@ -289,7 +298,7 @@ class TaskBench:
 
     def load(self, path: Path) -> torch.nn.Module:
         """A checkpoint's policy, on the benchmark's device."""
-        return load_policy(path, self.spec.task)[0].to(self.device)
+        return load_policy(path, self.task)[0].to(self.device)
 
     def curve_iterations(self, run: Run) -> list[int]:
         """The iterations of `run` on its curves: every --curve-every'th and the last."""
@@ -303,8 +312,8 @@ class TaskBench:
         """
         images, labels = np.stack(played.images), np.stack(played.labels).astype(np.float32)
         dataset = AggregatedDataset(
-            self.work_dir / self.spec.task.name / "expert_states",
-            self.spec.task.name,
+            self.work_dir / self.task.name / "expert_states",
+            self.task.name,
             images.shape[1:],
             labels.shape[1],
         )
@@ -321,7 +330,7 @@ class TaskBench:
         Returns:
             The task's part of results.json.
         """
-        name, cfg, runs = self.spec.task.name, self.cfg, self.runs
+        name, cfg, runs = self.task.name, self.cfg, self.runs
         if len(played) != len(self.evaluations()):
             raise ValueError(f"{name}: {len(played)} evaluations played, {len(self.evaluations())} needed")
         results = iter(played)
@@ -358,12 +367,12 @@ class TaskBench:
                 {"warm start": default.rows, f"retrain, {cfg.retrain_epochs} epochs": retrain.rows}, p, name
             ),
         }
-        if self.spec.position:
+        if self.task.position and self.task.draw_world:
             # Beside the expert, the training seed 0 runs of BC and of the default DAgger.
             visits = {"expert": expert.positions} | {
                 m: tests[runs[m][0].models_dir].positions for m in ("bc", "dagger_blend")
             }
-            written[f"{name}_visits.png"] = lambda p: figures.plot_visits(visits, self.spec.world, p, name)
+            written[f"{name}_visits.png"] = lambda p: figures.plot_visits(visits, self.task.draw_world, p, name)
         for file, plot in written.items():
             plot(out / file)
         return {
@@ -410,8 +419,8 @@ class TaskBench:
                 for r in defaults
             ],
         }
-        if self.spec.compare_speed:
-            rates = compare(cfg.speed_steps, cfg.speed_rounds, size)
+        if self.task.speed_reference:
+            rates = compare(self.task, cfg.speed_steps, cfg.speed_rounds, size)
             costs["steps_per_second"] = {
                 "stock": statistics.median(rates[STOCK]),
                 "ours": statistics.median(rates[OURS]),
@@ -443,27 +452,29 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
     """
     path = Path(cfg.out) / "results.json"
     results = read_results(path)  # a file that cannot be updated stops the call before any training
-    plans = {name: plan(TASKS[name], cfg) for name in cfg.task_names}
-    # The processes that train the runs (without --ray) then play every task's evaluations; each
-    # task is measured and written as soon as its own are done.
-    with Workers(cfg.evaluation_processes, cfg.threads_per_run) as workers:
-        train_all([job for name, runs_plan in plans.items() for job in runs_plan.jobs(name)], runner(cfg, workers))
-        benches = {name: TaskBench(TASKS[name], cfg, runs_plan) for name, runs_plan in plans.items()}
-        wanted = {name: bench.evaluations() for name, bench in benches.items()}
-        played = play_all([e for es in wanted.values() for e in es], workers)
-        with contextlib.closing(played):  # an error ends the processes still playing
-            for name, bench in benches.items():
-                task_played = list(itertools.islice(played, len(wanted[name])))
-                with torch_threads(cfg.threads_per_run):  # as in the evaluation processes, whatever --jobs is
-                    measured = bench.measure(task_played, path.parent)
-                entry = {
-                    "date": datetime.now().astimezone().isoformat(timespec="seconds"),
-                    "command": command,
-                    "machine": machine(),
-                    "config": asdict(cfg),
-                    **measured,
-                }
-                results = update_results(path, name, entry)
+    tasks = {name: load_task(name) for name in cfg.task_names}
+    plans = {name: plan(task, cfg) for name, task in tasks.items()}
+    train_all([job for name, runs_plan in plans.items() for job in runs_plan.jobs(name)], runner(cfg))
+    # Every task's evaluations play in one pool; each task is measured and written as soon as its own are done.
+    benches = {name: TaskBench(tasks[name], cfg, runs_plan) for name, runs_plan in plans.items()}
+    wanted = {name: bench.evaluations() for name, bench in benches.items()}
+    played = play_all([e for es in wanted.values() for e in es], cfg.evaluation_processes, cfg.threads_per_run)
+    with contextlib.closing(played):  # an error ends the processes still playing
+        for name, bench in benches.items():
+            task_played = list(itertools.islice(played, len(wanted[name])))
+            with torch_threads(cfg.threads_per_run):  # as in the evaluation processes, whatever --jobs is
+                measured = bench.measure(task_played, path.parent)
+            entry = {
+                "date": datetime.now().astimezone().isoformat(timespec="seconds"),
+                "command": command,
+                "machine": machine(),
+                "config": asdict(cfg),
+                **measured,
+            }
+            results = update_results(path, name, entry)
+    if path.parent.resolve() == DOCS_RESULTS:  # the committed results: their tables in the docs follow
+        for doc in (ROOT / "README.md", ROOT / "docs" / "RESULTS.md"):
+            write_generated(doc, generated_parts(results))
     return results
 
 

@@ -140,16 +140,15 @@ def check_finite(cfg: Any) -> None:
 
 
 SEED_LIMIT = 2**32  # seeds are below this: numpy and torch take them, and seed * 1_000_003 + i still fits torch
-PROJECT_PACKAGES = ("common", "path2d", "franka_pick", "bench")
 
 
-def show_log(verbose: bool) -> None:
-    """With --verbose, print this project's debug log to stderr (not that of matplotlib, PIL and the like)."""
+def show_log(verbose: bool, packages: Iterable[str]) -> None:
+    """With --verbose, print the debug log of these packages to stderr (not that of matplotlib, PIL and the like)."""
     if not verbose:
         return
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(message)s"))
-    for name in PROJECT_PACKAGES:
+    for name in packages:
         logger = logging.getLogger(name)
         logger.setLevel(logging.DEBUG)
         logger.addHandler(handler)

@@ -566,7 +566,7 @@ def dagger_main(task: Task, config: type[DaggerConfig], description: str, prog: 
     """
 
     def train(cfg: DaggerConfig) -> None:
-        show_log(cfg.verbose)
+        show_log(cfg.verbose, ("common", task.name))  # a task's package has its name
         problem = display_problem() if cfg.expert == "human" else None
         if problem:
             raise ValueError(problem)  # before anything is written

@@ -31,7 +31,7 @@ from tqdm import tqdm
 
 from common.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from common.collection import COLLECTION_DEFAULTS
-from common.dataset import SHARD_GLOB, AggregatedDataset, digest
+from common.dataset import SHARD_GLOB, AggregatedDataset, digest, shard_path
 from common.fileio import atomic_write_bytes
 from common.task import TaskKwargs
 
@@ -94,6 +94,24 @@ def run_identity(config: dict[str, Any]) -> str:
     """The digest of the settings that a run's data and weights depend on, whatever its length and place."""
     kept = identifying_settings(config, RESUME_MAY_CHANGE + PATH_SETTINGS)
     return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
+
+
+def resume_reads(models_dir: Path, data_dir: Path) -> list[Path]:
+    """The files that resuming the run in these folders reads, for a runner that ships a run elsewhere.
+
+    None where there is no manifest; else the manifest and, once an iteration is complete, the
+    metrics, the optimizer state, the last and the best model and every dataset shard.
+    """
+    path = models_dir / MANIFEST_FILE
+    if not path.exists():
+        return []
+    manifest = json.loads(path.read_text())
+    done, best = manifest["completed_iterations"], manifest["best_iteration"]
+    if not done:
+        return [path]
+    models = [METRICS_FILE, OPTIMIZER_FILE, f"model_{done}.pth", f"model_{best}.pth"]
+    shards = [shard_path(data_dir, i) for i in range(1, done + 1)]
+    return list(dict.fromkeys([path, *(models_dir / name for name in models), *shards]))
 
 
 def _metrics_line(row: dict[str, Any]) -> str:

@@ -17,24 +17,39 @@ shared code relies on this contract, which `tests/test_task_contract.py` checks 
   states the student drove to: that is what DAgger labels.
 - `make_policy(**policy_kwargs)` returns a torch module mapping a uint8 image batch (B, C, H, W)
   to actions (B, A).
+- `training` names the module of the task's training script, run as `python -m MODULE`, whose
+  `Config` (a common.dagger.DaggerConfig) holds the task's defaults; the benchmark varies them.
 - Optionally, `teaching` (common.human.Teaching) says how a person steers the task with keys, for
-  `--expert human`; and an expert with a `phase(info)` method returning an Enum gets D's samples
+  `--expert human`; `flags`, `position`, `draw_world` and `speed_reference` say what the benchmark
+  tracks and draws; and an expert with a `phase(info)` method returning an Enum gets D's samples
   counted per phase in the metrics.
 - Every builder takes keyword arguments only, of JSON types: they are stored in each checkpoint
   (`TaskKwargs`), so that replay rebuilds the env and policy from the file alone.
+
+A task is found by its package's name: `load_task(NAME)` imports NAME.task, and the tasks of this
+repository are its folders that hold a task.py (`task_names`).
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 from torch import nn
 
 from common.human import Teaching
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from common.dagger import DaggerConfig
+
+ROOT = Path(__file__).resolve().parents[1]  # the repository: its folders with a task.py are its tasks
 
 Expert = Callable[[dict[str, Any]], np.ndarray]
 """An expert maps the privileged state in an env's `info` to the action it would take."""
@@ -60,7 +75,14 @@ class Task:
         final_error: info of an episode's last step -> the task's error (e.g. distance to goal).
         error_series: info of one step -> named distances plotted against time in replay.
         success_distance: the error at or below which an episode succeeds, drawn on plots.
+        training: module of the training script (`python -m MODULE`), whose `Config` has the defaults.
         teaching: how a person watches and steers the task (`--expert human`), or None.
+        flags: boolean info keys the benchmark counts per episode (ever true, true at the end).
+        position: info key of the robot's (x, y), kept for the benchmark's visit heatmap; "" keeps none.
+        draw_world: draws the world's fixed parts on a matplotlib Axes in the position's coordinates,
+            under the heatmap, and returns the world's side; None draws no heatmap.
+        speed_reference: image size -> a stock env of the same world whose image comes from render(),
+            timed against make_env by the benchmark (bench/env_speed.py); None times nothing.
     """
 
     name: str
@@ -70,4 +92,36 @@ class Task:
     final_error: Callable[[dict[str, Any]], float]
     error_series: Callable[[dict[str, Any]], dict[str, float]]
     success_distance: float
+    training: str
     teaching: Teaching | None = None
+    flags: tuple[str, ...] = ()
+    position: str = ""
+    draw_world: Callable[[Axes], float] | None = None
+    speed_reference: Callable[[int], gym.Env] | None = None
+
+    def config(self) -> type[DaggerConfig]:
+        """The training script's Config: the task's default settings."""
+        return importlib.import_module(self.training).Config
+
+
+def load_task(name: str) -> Task:
+    """The TASK of module NAME.task.
+
+    Raises:
+        ValueError: there is no such module, or it builds no Task named `name`.
+    """
+    try:
+        module = importlib.import_module(f"{name}.task")
+    except ModuleNotFoundError as e:
+        if not f"{name}.task".startswith(str(e.name)):  # the task exists, one of its imports does not
+            raise
+        raise ValueError(f"no task {name!r}: no module {name}.task on the path") from None
+    task = getattr(module, "TASK", None)
+    if not isinstance(task, Task) or task.name != name:
+        raise ValueError(f"{name}.task must build TASK, a common.task.Task named {name!r}")
+    return task
+
+
+def task_names() -> list[str]:
+    """The tasks of this repository: its folders that hold a task.py."""
+    return sorted(p.parent.name for p in ROOT.glob("*/task.py") if p.parent.name != "common")

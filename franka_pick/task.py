@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from common.human import Controls, Teaching
@@ -60,6 +61,15 @@ TEACHING = Teaching(
     ),
 )
 
+
+def stock_env(image_size: int) -> gym.Env:
+    """panda-gym's own PandaPickAndPlace-v3 with the Tiny renderer, its image made by render()."""
+    import panda_gym  # noqa: F401  (registers the env; only the speed benchmark needs it)
+
+    n = image_size
+    return gym.make("PandaPickAndPlace-v3", render_mode="rgb_array", renderer="Tiny", render_width=n, render_height=n)
+
+
 TASK = Task(
     name="franka_pick",
     make_env=FrankaPickEnv,
@@ -68,5 +78,8 @@ TASK = Task(
     final_error=lambda info: info["distance"],
     error_series=error_series,
     success_distance=0.05,
+    training="franka_pick.dagger_franka",
     teaching=TEACHING,
+    flags=("grasp",),
+    speed_reference=stock_env,
 )

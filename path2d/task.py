@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -10,8 +10,11 @@ from common.human import Controls, Teaching
 from common.task import Task
 from path2d.env import Path2DEnv
 from path2d.expert import APFExpert
-from path2d.layout import WORLD_SIZE
+from path2d.layout import WORLD_SIZE, Layout
 from path2d.model import build_policy
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 
 def make_expert(env: Path2DEnv, **kwargs: Any) -> APFExpert:
@@ -62,6 +65,18 @@ TEACHING = Teaching(
     keys_help=("hold space: take over", "arrows or WASD: steer", "or hold a mouse button:", "  drive to the pointer"),
 )
 
+
+def draw_world(ax: Axes) -> float:
+    """The report's fixed layout: its squares and border as outlines, its goal as a black dot."""
+    from matplotlib.patches import Rectangle  # only the benchmark draws
+
+    layout = Layout()
+    for x, y, w, h in layout.solids():
+        ax.add_patch(Rectangle((x, y), w, h, fill=False, edgecolor="tab:blue"))
+    ax.plot(*layout.goal, marker="o", color="k", ms=8)
+    return layout.world_size
+
+
 TASK = Task(
     name="path2d",
     make_env=Path2DEnv,
@@ -70,5 +85,8 @@ TASK = Task(
     final_error=lambda info: info["distance"],
     error_series=lambda info: {"distance to goal": info["distance"]},
     success_distance=10.0,
+    training="path2d.dagger_path2d",
     teaching=TEACHING,
+    position="robot",
+    draw_world=draw_world,
 )

@@ -1,16 +1,20 @@
-"""bench.run --jobs: runs trained side by side, each in its own process, are those trained one after another."""
+"""bench.run --jobs: runs trained side by side, each its task's training command, equal those trained one by one."""
 
 import io
 import json
+import shlex
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
+from same_runs import numbers, run_differences
 
 from bench import cache, evaluation, jobs, run
-from bench.parallel_speed import numbers, run_differences
 from common.checkpoint import CheckpointError
+from common.cli import parse_config
+from common.task import load_task
+from path2d.dagger_path2d import Config as Path2DConfig
 
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 
@@ -38,28 +42,41 @@ def test_two_jobs_at_once_train_the_runs_of_one_at_a_time(tmp_path, capsys):
     printed = capsys.readouterr().out
     # Off a terminal: a line per start, iteration and end of each of the 13 runs, then the total.
     assert printed.count(": training ") == 13 and printed.count(": iteration 2/2") == 13
-    assert printed.count(": done in ") == 13 and "13/13 runs done, 0 running, 0 failed" in printed
+    assert printed.count(": done in ") == 13 and "13/13 runs done, 0 failed in " in printed
     assert "iter   1 |" not in printed  # a run's own output goes to its log
     logs = sorted((two_work / "path2d").glob(f"*/{cache.LOG_FILE}"))
     assert len(logs) == 13 and all("done: 2 iterations" in log.read_text() for log in logs)
 
 
-def test_a_failed_run_is_reported_with_its_log_and_the_others_are_trained(tmp_path, capsys):
+def _two_jobs(tmp_path: Path) -> list[jobs.Job]:
     cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path))
-    bad, good = run.plan(run.TASKS["path2d"], cfg).jobs("path2d")[:2]
+    return run.plan(load_task("path2d"), cfg).jobs("path2d")[:2]
+
+
+def test_a_run_is_its_task_training_command_with_the_flags_that_differ_from_its_defaults(tmp_path):
+    job = _two_jobs(tmp_path)[0]
+    command = jobs.training_command(job)
+    assert command[1:3] == ["-m", "path2d.dagger_path2d"] and "--overwrite" in command and "--resume" not in command
+    assert "--no-progress" in command and "--beta-schedule" in command and "--seed" not in command  # seed 0
+    parsed = Path2DConfig(**{**vars(job.cfg), "overwrite": True})
+    assert parse_config(Path2DConfig, "", command[3:]) == parsed
+    assert shlex.join(command).count("--models-dir") == 1
+
+
+def test_a_failed_run_is_reported_with_its_log_and_the_others_are_trained(tmp_path, capsys):
+    bad, good = _two_jobs(tmp_path)
     bad.folder.mkdir(parents=True)
     Path(bad.cfg.models_dir).write_text("a file where the run's models folder should be")
     with pytest.raises(jobs.TrainingError) as error:
-        with jobs.Workers(2, threads=1) as workers:
-            jobs.train_all([bad, good], workers.train)
+        jobs.train_all([bad, good], lambda todo, progress: jobs.train_locally(todo, progress, 2, 1))
     message = str(error.value)
-    assert "\n" not in message and message.startswith("1 of 2 training runs failed: path2d bc seed 0 (")
-    assert f"log {bad.log}" in message and "FileExistsError" in message
+    assert "\n" not in message and message.startswith("1 of 2 training runs failed: path2d bc seed 0 (exit code 2: ")
+    assert f"log {bad.log}" in message and "File exists" in message
     assert cache.progress(good.cfg) == (True, good.cfg.iterations)
-    assert "Traceback" in bad.log.read_text()
+    assert "error: " in bad.log.read_text()
     printed = capsys.readouterr().out
-    assert "path2d bc seed 0: FAILED (FileExistsError" in printed and f"its log: {bad.log}" in printed
-    assert "path2d bc seed 1: done in " in printed
+    assert "path2d bc seed 0: FAILED (exit code 2: " in printed and f"its log: {bad.log}" in printed
+    assert "path2d bc seed 1: done in " in printed and "1/2 runs done, 1 failed in " in printed
 
 
 class _Terminal(io.StringIO):
@@ -67,23 +84,21 @@ class _Terminal(io.StringIO):
         return True
 
 
-def test_on_a_terminal_the_live_lines_are_redrawn_in_place(tmp_path):
-    cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path))
-    first, second = run.plan(run.TASKS["path2d"], cfg).jobs("path2d")[:2]
+def test_on_a_terminal_the_iterations_are_a_bar_and_the_starts_and_ends_lines(tmp_path):
+    first, second = _two_jobs(tmp_path)
     screen = _Terminal()
-    board = jobs.Board([first, second], screen)
-    board.start(first, 0)
-    board.start(second, 0)
-    board.advance(first, 1)
-    board.end(first)
-    board.end(second, "it broke")
-    board.close()
+    progress = jobs.Progress([first, second], screen)
+    progress.start(first, 0)
+    progress.start(second, 0)
+    progress.advance(first, 1)
+    progress.end(first)
+    progress.end(second, "it broke")
+    progress.close()
     text = screen.getvalue()
-    # Each redraw moves up over the lines drawn before (a line per running run, and the total) and clears them.
-    assert [text.count(f"\x1b[{n}F\x1b[J") for n in (1, 2, 3)] == [1, 2, 2]
-    assert "path2d bc seed 0: iteration 1/2, 0:00 elapsed, ETA 0:00\n" in text
+    assert "iterations:" in text and "1/4" in text and ": iteration 1/2" not in text
+    assert "path2d bc seed 0: training " in text and "path2d bc seed 0: done in 0:00; 1/2 runs done" in text
     assert f"path2d bc seed 1: FAILED (it broke); its log: {second.log}\n" in text
-    assert text.endswith("\x1b[1F\x1b[J1/2 runs done, 0 running, 1 failed; 0:00 elapsed, ETA 0:00\n")
+    assert text.endswith("1/2 runs done, 1 failed in 0:00\n")
 
 
 def test_jobs_default_to_the_cores_over_the_threads_per_run(monkeypatch):
@@ -101,38 +116,25 @@ def test_an_evaluation_measures_the_same_in_any_process_after_any_other():
 
     alone = evaluation.play(franka((3, 4)))
     for processes in (1, 2):  # after another evaluation in the same process, and in a process of its own
-        with jobs.Workers(processes, threads=1) as workers:
-            before, after = evaluation.play_all([franka((0, 1, 2)), franka((3, 4))], workers)
+        before, after = evaluation.play_all([franka((0, 1, 2)), franka((3, 4))], processes, threads=1)
         assert [e.seed for e in after.episodes] == [3, 4] and len(before.episodes) == 3
         for ours, theirs in zip(after.episodes, alone.episodes, strict=True):
             assert (ours.success, ours.final_error, ours.length) == (theirs.success, theirs.final_error, theirs.length)
         assert after.mse == alone.mse and after.mse == 0.0  # the expert drives: its actions are its labels
 
 
-def test_the_processes_that_trained_play_the_evaluations_and_pass_on_their_errors(tmp_path):
-    cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path))
-    trained = run.plan(run.TASKS["path2d"], cfg).jobs("path2d")[:2]
+def test_evaluations_in_processes_measure_what_they_measure_here_and_pass_on_their_errors(tmp_path):
+    trained = _two_jobs(tmp_path)
+    jobs.train_all(trained, lambda todo, progress: jobs.train_locally(todo, progress, 2, 1))
     env, expert_kwargs = trained[0].cfg.task_kwargs()[:2]
     expert = evaluation.Evaluation("path2d", env, expert_kwargs, "", (0, 1))
     models = [replace(expert, model=str(Path(job.cfg.models_dir) / "best.pth")) for job in trained]
-    with jobs.Workers(2, threads=1) as workers:
-        assert workers.train(trained, jobs.Board(trained, io.StringIO())) == []
-        pids = [w.process.pid for w in workers._workers]
-        played = list(evaluation.play_all([*models, expert], workers))
-        assert [w.process.pid for w in workers._workers] == pids  # no process was started for them
-        here = list(evaluation.play_all(models, jobs.Workers(1, threads=1)))  # in this process
-        assert [p.mse for p in played] == [p.mse for p in here] + [0.0] and here[0].mse > 0
-        missing = replace(expert, model=str(tmp_path / "missing.pth"))
-        with pytest.raises(CheckpointError, match="missing.pth: no such checkpoint file"):
-            list(evaluation.play_all([expert, missing], workers))
-        again = list(evaluation.play_all([expert, expert], workers))  # fresh processes replace those ended
-        assert [len(p.episodes) for p in again] == [2, 2] and len(workers._workers) == 2
-        killed = workers._workers[0].process
-        killed.kill()  # as the OOM killer would
-        killed.wait()
-        with pytest.raises(jobs.WorkerDied, match=r"its process died \(signal 9\)"):
-            list(evaluation.play_all([expert, expert], workers))
-        assert killed.pid not in [w.process.pid for w in workers._workers]
+    played = list(evaluation.play_all([*models, expert], 2, threads=1))
+    here = list(evaluation.play_all(models, 1, threads=1))  # in this process
+    assert [p.mse for p in played] == [p.mse for p in here] + [0.0] and here[0].mse > 0
+    missing = replace(expert, model=str(tmp_path / "missing.pth"))
+    with pytest.raises(CheckpointError, match="missing.pth: no such checkpoint file"):
+        list(evaluation.play_all([expert, missing], 2, threads=1))
 
 
 def test_an_evaluation_plays_with_denormals_kept_whatever_training_set():

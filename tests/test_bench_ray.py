@@ -8,11 +8,12 @@ import torch
 from bench import cache, run
 
 os.environ.setdefault(run.LOCAL_ONLY, "0")  # before Ray is imported: the local instance listens on 127.0.0.1 only
-pytest.importorskip("ray", reason="ray is not installed (pip install -r requirements-ray.txt)")
+pytest.importorskip("ray", reason="ray is not installed (pip install -e '.[ray]')")
 
+from same_runs import numbers  # noqa: E402
 from test_bench_jobs import assert_same_runs, quick  # noqa: E402  (after the skip, like ray itself)
 
-from bench.parallel_speed import numbers  # noqa: E402
+from common.task import load_task  # noqa: E402
 
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 
@@ -20,11 +21,11 @@ pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 def test_quick_benchmark_on_local_ray_gives_the_numbers_of_one_machine(tmp_path, capsys):
     # A run that an interrupted call left after its first iteration is resumed on Ray from there.
     cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path / "ray" / "work"))
-    started = run.plan(run.TASKS["path2d"], cfg).methods["bc"][1]
+    started = run.plan(load_task("path2d"), cfg).methods["bc"][1]
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as every runner trains: the weights depend on it
     try:
-        cache.train(run.TASKS["path2d"].task, started, stop_after=1)
+        cache.train(load_task("path2d"), started, stop_after=1)
     finally:
         torch.set_num_threads(threads)
     capsys.readouterr()
@@ -32,7 +33,7 @@ def test_quick_benchmark_on_local_ray_gives_the_numbers_of_one_machine(tmp_path,
     on_ray, ray_work = quick(tmp_path, "ray", "--ray", "local")
     printed = capsys.readouterr().out
     assert "path2d bc seed 1: training constant1-blend-warm10-seed1-" in printed
-    assert ", resuming after iteration 1" in printed and "13/13 runs done, 0 running, 0 failed" in printed
+    assert ", resuming after iteration 1" in printed and "13/13 runs done, 0 failed in " in printed
     log = (cache.folder(started) / cache.LOG_FILE).read_text()
     assert "resuming after iteration 1 with 30 samples" in log and "done: 2 iterations" in log
     one, one_work = quick(tmp_path, "jobs1", "--jobs", "1")

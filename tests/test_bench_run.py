@@ -4,9 +4,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from same_runs import run_differences
 
-from bench import cache, parallel_speed, probes, report, run, stats
+from bench import cache, probes, report, run, stats
 from common.rollout import Episode
+from common.task import load_task
 from franka_pick.dagger_franka import Config as FrankaConfig
 from path2d.dagger_path2d import Config as Path2DConfig
 
@@ -17,9 +19,9 @@ def _settings(cfg):
 
 @pytest.mark.parametrize(("name", "config"), [("path2d", Path2DConfig), ("franka_pick", FrankaConfig)])
 def test_runs_start_from_the_task_scripts_defaults(name, config):
-    base = run.base_config(run.TASKS[name], run.Config())
+    base = run.base_config(load_task(name), run.Config())
     assert _settings(base) == _settings(config())
-    quick = run.base_config(run.TASKS[name], run.Config(quick=True))
+    quick = run.base_config(load_task(name), run.Config(quick=True))
     assert quick.iterations == run.QUICK_TRAINING["iterations"] and quick.lr == config().lr
 
 
@@ -189,18 +191,8 @@ def test_two_caches_differ_by_every_weight_shard_and_file_that_one_holds_alone(t
         return folder
 
     a = cache_with(tmp_path / "a", 2.0, b"shard")
-    assert parallel_speed.run_differences(a, cache_with(tmp_path / "b", 2.0, b"shard")) == []
-    assert parallel_speed.run_differences(a, cache_with(tmp_path / "c", 2.5, b"shard")) == [
-        "run/models/model_1.pth: other weights"
-    ]
-    assert parallel_speed.run_differences(a, cache_with(tmp_path / "d", 2.0, b"shart")) == [
-        "run/data/iter_001.pkl: other bytes"
-    ]
+    assert run_differences(a, cache_with(tmp_path / "b", 2.0, b"shard")) == []
+    assert run_differences(a, cache_with(tmp_path / "c", 2.5, b"shard")) == ["run/models/model_1.pth: other weights"]
+    assert run_differences(a, cache_with(tmp_path / "d", 2.0, b"shart")) == ["run/data/iter_001.pkl: other bytes"]
     (tmp_path / "d" / "run" / "models" / "best.pth").write_bytes(b"")
-    assert "run/models/best.pth: in one cache only" in parallel_speed.run_differences(a, tmp_path / "d")
-
-
-def test_parallel_speed_needs_two_modes(capsys):
-    with pytest.raises(SystemExit) as stop:
-        parallel_speed.main(["--modes", "--jobs 2"])
-    assert stop.value.code == 2 and "--modes needs two or more modes" in capsys.readouterr().err
+    assert "run/models/best.pth: in one cache only" in run_differences(a, tmp_path / "d")

@@ -1,15 +1,14 @@
 """The documentation cannot drift from the measurements, and its links lead somewhere.
 
-docs/RESULTS.md must print each task's `bench.run` summary exactly as the bench prints it from
-docs/results/results.json, and hold the key figures (successes per seed, beta sweep rates)
-computed here from the JSON independently. The README's figures must be among RESULTS.md's.
-Every relative link and image in README.md and docs/RESULTS.md must name an existing file, and
-an anchor must name a heading of the file it points into. No training, no env.
+What `bench.run` writes between the markers of README.md and docs/RESULTS.md (bench/report.py
+`generated_parts`) must be what it would write from docs/results/results.json, so a rerun of the
+benchmark updates the docs instead of failing them. The README's other figures must be among
+RESULTS.md's. Every relative link and image in the docs must name an existing file, and an anchor
+must name a heading of the file it points into. No training, no env.
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 import re
 from pathlib import Path
@@ -17,11 +16,14 @@ from typing import Any
 
 import pytest
 
+from bench.report import generated_in, generated_parts, write_generated
+
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 RESULTS_MD = ROOT / "docs" / "RESULTS.md"
 RESULTS_JSON = ROOT / "docs" / "results" / "results.json"
-DOCS = (README, RESULTS_MD)
+USAGE_MD = ROOT / "docs" / "USAGE.md"
+DOCS = (README, RESULTS_MD, USAGE_MD)
 
 FENCE = re.compile(r"^```.*?^```[^\n]*$", re.S | re.M)
 INLINE_CODE = re.compile(r"`[^`]+`")  # a code span may continue on the next line
@@ -43,68 +45,29 @@ def _prose(text: str) -> str:
     return INLINE_CODE.sub("code", FENCE.sub("", text))
 
 
-def _summary_function():
-    """bench's summary(results) -> str, from whichever bench module defines it."""
-    for path in sorted((ROOT / "bench").glob("*.py")):
-        if re.search(r"^def summary\(", path.read_text(), re.M):
-            return importlib.import_module(f"bench.{path.stem}").summary
-    pytest.fail("no bench module defines summary(results); the printed blocks in docs/RESULTS.md cannot be checked")
-
-
-def _per_seed(method: dict[str, Any]) -> list[dict[str, Any]]:
-    return method.get("seeds", [method])
-
-
-def _counts(method: dict[str, Any]) -> str:
-    """Successes per training seed as the bench prints them: '185/200 180/200 192/200'."""
-    return " ".join(f"{s['successes']}/{s['episodes']}" for s in _per_seed(method))
-
-
-def _rate(method: dict[str, Any]) -> str:
-    if "success_rate_mean" not in method:
-        return f"{method['success_rate']:.3f}"
-    std = method["success_rate_std"]
-    return f"{method['success_rate_mean']:.3f}" + ("" if std is None else f" +- {std:.3f}")
-
-
 def test_results_json_has_every_task_the_docs_report():
     assert set(_results()) >= {"path2d", "franka_pick"}
 
 
-@pytest.mark.parametrize("name", sorted(_results()))
-def test_results_md_prints_the_bench_summary_of_results_json(name):
-    block = _summary_function()({"tasks": {name: _results()[name]}}).strip("\n")
-    blocks = _fenced_blocks(RESULTS_MD.read_text())
-    assert block in blocks, (
-        f"docs/RESULTS.md has no code block equal to what bench prints for {name} from "
-        f"docs/results/results.json; it should read:\n{block}"
+@pytest.mark.parametrize("doc", (README, RESULTS_MD), ids=lambda p: p.name)
+def test_the_generated_parts_of_the_docs_are_what_bench_run_writes_from_results_json(doc):
+    parts = generated_parts(json.loads(RESULTS_JSON.read_text()))
+    kind = "table" if doc == README else "summary"
+    wanted = {key: part for key, part in parts.items() if key.startswith(f"results {kind} ")}
+    assert set(wanted) == {f"results {kind} {name}" for name in _results()}
+    for key, part in wanted.items():
+        assert generated_in(doc, key) == part, f"{doc.name}: rerun bench.run, or its {key!r} is out of date"
+
+
+def test_a_rerun_rewrites_only_between_the_markers(tmp_path):
+    doc = tmp_path / "doc.md"
+    doc.write_text("before\n<!-- bench.run: results table t -->\nold\n<!-- end of results table t -->\nafter\n")
+    write_generated(doc, {"results table t": "| new |", "results table other": "| unused |"})
+    assert (
+        doc.read_text()
+        == "before\n<!-- bench.run: results table t -->\n| new |\n<!-- end of results table t -->\nafter\n"
     )
-
-
-@pytest.mark.parametrize("name", sorted(_results()))
-def test_results_md_holds_the_key_figures_of_results_json(name):
-    entry, text = _results()[name], RESULTS_MD.read_text()
-    expected = [
-        f"{name}: {entry['test_seeds'][1] + 1} test episodes (seeds {entry['test_seeds'][0]}-{entry['test_seeds'][1]})"
-    ]
-    for method_name, method in entry["methods"].items():
-        low, high = method.get("pooled_wilson95", method.get("wilson95"))
-        expected.append(f"{method_name:<14} {_counts(method):<24} {_rate(method):<18} [{low:.3f}, {high:.3f}]")
-    for method_name, v in entry["dagger_vs_bc"].items():
-        expected.append(f"{method_name} - bc: {v['difference']:+.3f}")
-    sweep = ", ".join(f"b={s['beta_base']:g} {_rate(s)}" for s in entry["beta_sweep"])
-    expected.append(f"beta sweep, best.pth: {sweep}")
-    missing = [line for line in expected if line not in text]
-    assert not missing, f"docs/RESULTS.md lacks these figures of results.json's {name} entry: {missing}"
-
-
-@pytest.mark.parametrize("name", sorted(_results()))
-def test_readme_quotes_the_per_seed_successes_of_results_json(name):
-    text = README.read_text()
-    for method_name in ("bc", "dagger_blend", "dagger_switch"):
-        method = _results()[name]["methods"][method_name]
-        figure = f"{_counts(method)} ({_rate(method)})"
-        assert figure in text, f"README.md lacks {name} {method_name}'s {figure!r} (docs/results/results.json)"
+    assert generated_in(doc, "results table t") == "| new |" and generated_in(doc, "results table other") is None
 
 
 @pytest.mark.parametrize("name", sorted(_results()))

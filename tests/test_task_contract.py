@@ -1,27 +1,27 @@
-"""Every registered task (a folder with a task.py building TASK) keeps the contract of common/task.py."""
-
-import importlib
-from pathlib import Path
+"""Every task of the repository (a folder with a task.py building TASK) keeps the contract of common/task.py."""
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
-from common.task import Task
-
-ROOT = Path(__file__).resolve().parents[1]
-TASK_MODULES = sorted(f"{p.parent.name}.task" for p in ROOT.glob("*/task.py") if p.parent.name != "common")
+from common.dagger import DaggerConfig
+from common.task import Task, load_task, task_names
 
 
-def test_both_tasks_are_registered():
-    assert TASK_MODULES == ["franka_pick.task", "path2d.task"]
+def test_the_tasks_are_the_folders_with_a_task_module_and_nothing_else_is_one():
+    assert task_names() == ["franka_pick", "path2d"]
+    with pytest.raises(ValueError, match="no task 'reach': no module reach.task on the path"):
+        load_task("reach")
+    with pytest.raises(ValueError, match="common.task must build TASK, a common.task.Task named 'common'"):
+        load_task("common")
 
 
-@pytest.fixture(params=TASK_MODULES)
+@pytest.fixture(params=task_names())
 def task(request) -> Task:
-    task = importlib.import_module(request.param).TASK
-    assert isinstance(task, Task) and task.name == request.param.split(".")[0]
+    task = load_task(request.param)
+    assert isinstance(task, Task) and task.name == request.param
+    assert issubclass(task.config(), DaggerConfig) and task.config().__module__ == task.training
     return task
 
 

@@ -1,11 +1,12 @@
-"""Steps per second, with the image rendered every step, of stock panda-gym and of FrankaPick.
+"""Steps per second, with the image rendered every step, of a task's env and of its stock counterpart.
 
-    python -m bench.franka_render_speed --steps 300 --rounds 3
+    python -m bench.env_speed --task franka_pick --steps 300 --rounds 3
 
-Stock is PandaPickAndPlace-v3 with the Tiny renderer and env.render() called after every step at
-the same resolution as our observation; ours is FrankaPickEnv, whose step returns the image.
-Both take random actions and reset when an episode ends. Rounds alternate between the two, so
-that a background load slows both alike; the median round is printed.
+The stock env is the task's `speed_reference` (for franka_pick, panda-gym's PandaPickAndPlace-v3
+with the Tiny renderer), whose image comes from render(), called after every step at the same
+resolution as the task's observation; the task's own env returns the image from step. Both take
+random actions and reset when an episode ends. Rounds alternate between the two, so that a
+background load slows both alike; the median round is printed.
 """
 
 from __future__ import annotations
@@ -24,37 +25,26 @@ import time
 from dataclasses import dataclass
 
 import gymnasium as gym
-import panda_gym  # noqa: F401  (registers PandaPickAndPlace-v3)
 
-from common.cli import arg, parse_config
-from franka_pick.env import FrankaPickEnv
+from common.cli import arg, guarded, parse_config
+from common.task import Task, load_task
 
-PROG = "python -m bench.franka_render_speed"
-STOCK = "stock panda-gym PandaPickAndPlace-v3"
-OURS = "ours FrankaPick-v0"
+PROG = "python -m bench.env_speed"
+STOCK, OURS = "stock", "ours"
 
 
 @dataclass
 class Config:
-    """Steps per second of stock panda-gym and of FrankaPick, rendering every step."""
+    """Steps per second of a task's env and of its stock counterpart, rendering every step."""
 
+    task: str = arg("franka_pick", "the task (its package's name); it must name a speed_reference")
     steps: int = arg(300, "timed steps per env and round")
     rounds: int = arg(3, "alternating rounds; the median is printed")
     image_size: int = arg(64, "side of the square image, pixels")
 
 
 def steps_per_second(env: gym.Env, steps: int, render: bool, seed: int = 0) -> float:
-    """Time `steps` random steps of `env`.
-
-    Args:
-        env: the env to drive.
-        steps: number of timed steps.
-        render: call env.render() after each step, as the stock env needs to make an image.
-        seed: seeds the first reset and the actions.
-
-    Returns:
-        Steps per second.
-    """
+    """Time `steps` random steps of `env`, calling env.render() after each when `render`."""
     env.action_space.seed(seed)
     env.reset(seed=seed)
     start = time.perf_counter()
@@ -67,22 +57,16 @@ def steps_per_second(env: gym.Env, steps: int, render: bool, seed: int = 0) -> f
     return steps / (time.perf_counter() - start)
 
 
-def compare(steps: int, rounds: int, image_size: int = 64) -> dict[str, list[float]]:
-    """Steps/s of the stock env and of ours in alternating rounds.
-
-    Args:
-        steps: timed steps per env and round.
-        rounds: number of rounds.
-        image_size: side of the square image, pixels.
+def compare(task: Task, steps: int, rounds: int, image_size: int = 64) -> dict[str, list[float]]:
+    """Steps/s of the task's stock counterpart and of its env, in alternating rounds.
 
     Returns:
         STOCK and OURS -> one rate per round.
     """
-    n = image_size
-    stock = gym.make("PandaPickAndPlace-v3", render_mode="rgb_array", renderer="Tiny", render_width=n, render_height=n)
-    ours = FrankaPickEnv(image_size=n)
+    if task.speed_reference is None:
+        raise ValueError(f"task {task.name} names no speed_reference to time its env against")
     # name -> (env, whether step needs a render() call to produce the image)
-    runs = {STOCK: (stock, True), OURS: (ours, False)}
+    runs = {STOCK: (task.speed_reference(image_size), True), OURS: (task.make_env(image_size=image_size), False)}
     for env, render in runs.values():  # warm up: the first renders load meshes
         steps_per_second(env, 10, render)
     rates: dict[str, list[float]] = {name: [] for name in runs}
@@ -97,13 +81,13 @@ def compare(steps: int, rounds: int, image_size: int = 64) -> dict[str, list[flo
 def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
     n = cfg.image_size
-    rates = compare(cfg.steps, cfg.rounds, n)
-    print(f"{n}x{n} image every step, {cfg.steps} random steps x {cfg.rounds} rounds, steps/s:")
+    rates = compare(load_task(cfg.task), cfg.steps, cfg.rounds, n)
+    print(f"{cfg.task}: {n}x{n} image every step, {cfg.steps} random steps x {cfg.rounds} rounds, steps/s:")
     medians = {name: statistics.median(values) for name, values in rates.items()}
     for name, values in rates.items():
-        print(f"  {name:<38} median {medians[name]:7.1f}   rounds {', '.join(f'{v:.1f}' for v in values)}")
+        print(f"  {name:<6} median {medians[name]:7.1f}   rounds {', '.join(f'{v:.1f}' for v in values)}")
     print(f"  speed-up {medians[OURS] / medians[STOCK]:.1f}x")
 
 
 if __name__ == "__main__":
-    main()
+    guarded(main, (ValueError,), PROG)
