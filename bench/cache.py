@@ -10,29 +10,24 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from common.dagger import DaggerConfig, run_dagger
 from common.fileio import atomic_write_bytes
-from common.run_files import MANIFEST_FILE, METRICS_FILE, RESUME_MAY_CHANGE, identifying_settings
+from common.run_files import METRICS_FILE, PATH_SETTINGS, RESUME_MAY_CHANGE, run_identity, same_run, saved_run
 from common.task import Task
 
-# Config fields that neither the data nor the weights depend on; the cache key leaves them out.
-NOT_SETTINGS = (set(RESUME_MAY_CHANGE) - {"iterations"}) | {"models_dir", "data_dir"}
+# Config fields that neither the data nor the weights depend on, nor the run's length: results.json leaves them out.
+NOT_SETTINGS = (set(RESUME_MAY_CHANGE) - {"iterations"}) | set(PATH_SETTINGS)
 LOG_FILE = "train.log"
 TIMING_FILE = "timing.json"
 
 
-def settings_key(config: dict[str, Any]) -> str:
-    """Hash of the settings that a run's data and weights depend on.
-
-    Args:
-        config: a training config as a dict (dataclasses.asdict, or a manifest's "config").
-    """
-    kept = identifying_settings(config, NOT_SETTINGS)
-    return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()[:12]
+def settings_key(cfg: DaggerConfig) -> str:
+    """A short hash of the run's identity and length: what a run's cache folder is named by."""
+    return hashlib.sha256(f"{run_identity(cfg)}:{cfg.iterations}".encode()).hexdigest()[:12]
 
 
 def _read_json(path: Path) -> Any:
@@ -57,9 +52,9 @@ def place(task: str, cfg: DaggerConfig, work_dir: Path) -> DaggerConfig:
         cfg: the run's settings.
         work_dir: the cache, one folder per task.
     """
-    key = settings_key(asdict(cfg))
     training = f"retrain{cfg.retrain_epochs}" if cfg.retrain_epochs else f"warm{cfg.train_steps}"
-    folder = work_dir / task / f"{cfg.beta_schedule}{cfg.beta_base:g}-{cfg.mixing}-{training}-seed{cfg.seed}-{key}"
+    name = f"{cfg.beta_schedule}{cfg.beta_base:g}-{cfg.mixing}-{training}-seed{cfg.seed}-{settings_key(cfg)}"
+    folder = work_dir / task / name
     return replace(cfg, models_dir=str(folder / "models"), data_dir=str(folder / "data"))
 
 
@@ -77,17 +72,11 @@ def progress(cfg: DaggerConfig) -> tuple[bool, int]:
     Returns:
         (same settings, completed iterations): (False, 0) for an empty folder or another run's files.
     """
-    path = Path(cfg.models_dir) / MANIFEST_FILE
-    manifest = _read_json(path)
-    if manifest is None:
-        return False, 0
-    if not (
-        isinstance(manifest, dict)
-        and isinstance(manifest.get("config"), dict)
-        and isinstance(manifest.get("completed_iterations"), int)
-    ):
-        raise ValueError(f"{path}: malformed run manifest; delete its run folder to train it again")
-    if settings_key(manifest["config"]) != settings_key(asdict(cfg)):
+    try:
+        manifest = saved_run(Path(cfg.models_dir))
+    except ValueError as e:
+        raise ValueError(f"{e}; delete its run folder to train it again") from None
+    if manifest is None or not same_run(manifest, cfg):
         return False, 0
     return True, manifest["completed_iterations"]
 

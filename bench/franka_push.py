@@ -177,7 +177,7 @@ def main() -> None:
         clash = sorted(set(changes) & set(METHODS[method]))
         if clash:
             raise ValueError(f"--training sets {', '.join(clash)}, which the method {method} sets")
-    base = replace(replace(FrankaConfig(), **changes), progress=False)
+    base = replace(FrankaConfig(), **changes)
     # Read before any training, so that a results file that cannot be read stops the call at once.
     committed_curves = read_results(COMMITTED_RESULTS)["tasks"].get(TASK.name, {}).get("curves", {})
     settings = {m: replace(base, **METHODS[m]) for m in cfg.method_names}

@@ -28,7 +28,7 @@ if not __package__:  # run as a file: import the project from the repository roo
     sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 import statistics
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 from bench.cache import Run, settings_key
 from bench.evaluation import Evaluation, play_all
@@ -64,9 +64,9 @@ class Config:
 
     def training(self) -> dict[str, Path2DConfig]:
         """The two training configs, by name: the default, and the default with --cheaper's flags."""
-        default = replace(Path2DConfig(), progress=False)
+        default = Path2DConfig()
         cheaper = replace(default, **changed_settings(Path2DConfig, self.cheaper, "--cheaper", PROG))
-        if settings_key(asdict(cheaper)) == settings_key(asdict(default)):
+        if settings_key(cheaper) == settings_key(default):
             raise ValueError("--cheaper changes no setting that the data or the weights depend on")
         return {"default": default, self.cheaper: cheaper}
 

@@ -56,7 +56,7 @@ class Config:
 def measure(command: list[str], root: str, threads: int) -> dict[str, float]:
     """Run `command` in `root` with its files in a temporary folder; its wall, user, sys, faults and peak RSS."""
     with tempfile.TemporaryDirectory() as tmp:
-        argv = [*command, "--no-progress", "--models-dir", f"{tmp}/models", "--data-dir", f"{tmp}/data"]
+        argv = [*command, "--models-dir", f"{tmp}/models", "--data-dir", f"{tmp}/data"]
         env = {**os.environ, "OMP_NUM_THREADS": str(threads), "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
         with open(f"{tmp}/stderr", "w+b") as errors:  # a file, not a pipe, which a long log would fill
             start = time.perf_counter()

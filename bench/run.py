@@ -193,7 +193,7 @@ class Config:
 
 def base_config(task: Task, cfg: Config) -> DaggerConfig:
     """The task's default training config (shrunk with --quick) that every run of the benchmark varies."""
-    return replace(task.config()(), progress=False, device=cfg.device, **(QUICK_TRAINING if cfg.quick else {}))
+    return replace(task.config()(), device=cfg.device, **(QUICK_TRAINING if cfg.quick else {}))
 
 
 class RunPlan(NamedTuple):

@@ -19,7 +19,7 @@ step is labelled. A person at the keys is another gate of the same shape.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple, Protocol
 
@@ -131,6 +131,7 @@ class RollIn:
 class CollectionSettings:
     """The flags of the collection schemes; at their defaults a run collects as the report's DAgger."""
 
+    explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")
     gate_threshold: float = arg(
         0.0,
         "gated expert: the expert takes over when the action about to be executed differs from its own by more "
@@ -160,6 +161,7 @@ class CollectionSettings:
 
     def check_collection(self) -> None:
         """Raise ValueError naming the flag of a setting out of range, or of schemes that exclude each other."""
+        check_range(self, 0, 1, "explore_noise")
         check_range(self, 0, 2, "gate_threshold")
         check_range(self, 1, 10_000, "gate_hold")
         check_range(self, 0, 10_000, "rollin_steps")
@@ -181,7 +183,3 @@ class CollectionSettings:
         """The gate these settings describe, for an action space with upper bound `bound`."""
         gate: Gate = DistanceGate(self.gate_threshold, self.gate_hold, bound) if self.gate_threshold else NoGate()
         return RollIn(gate, self.rollin_steps, self.rollin_labels) if self.rollin_steps else gate
-
-
-# At these values a run collects as before the schemes existed; they stay out of its identity.
-COLLECTION_DEFAULTS = {f.name: f.default for f in fields(CollectionSettings) if f.name != "fps"}

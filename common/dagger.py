@@ -16,7 +16,7 @@ import logging
 import time
 from collections import Counter
 from collections.abc import Iterator
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -30,7 +30,7 @@ from common.beta import SCHEDULES, beta_schedule
 from common.checkpoint import CheckpointError
 from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range, run_script, show_log
 from common.collection import CollectionSettings, Gate, NoGate, StopCollection
-from common.dataset import AggregatedDataset, DatasetError, digest, load_shard
+from common.dataset import AggregatedDataset, DatasetError, load_shard
 from common.env_pool import EnvPool
 from common.human import PersonGate, ScriptedPerson, TeachingWindow, WindowError, display_problem, open_window
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
@@ -40,10 +40,9 @@ from common.rollout import Actor, policy_actor, resolve_device
 from common.run_files import (
     BEST_FILE,
     LEARNING_CURVE_FILE,
-    PATH_SETTINGS,
-    RESUME_MAY_CHANGE,
     RunFiles,
     RunLockedError,
+    identifying_settings,
 )
 from common.task import Expert, Task, TaskKwargs
 from common.train import PRECISIONS, train_policy, trainable, validation_mask
@@ -80,7 +79,6 @@ class DaggerConfig(CollectionSettings):
     lr: float = arg(1e-4, "Adam learning rate")
     train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
     retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
-    explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")
     batch_size: int = arg(64, "minibatch size")
     precision: str = arg(
         "fp32",
@@ -107,7 +105,6 @@ class DaggerConfig(CollectionSettings):
     overwrite: bool = arg(False, "delete an existing run in models-dir and data-dir first")
     resume: bool = arg(False, "continue the run in models-dir and data-dir from its last complete iteration")
     verbose: bool = arg(False, "log the start of each phase of each iteration to stderr")
-    progress: bool = arg(True, "show progress bars")
 
     def __post_init__(self) -> None:
         check_finite(self)
@@ -118,7 +115,6 @@ class DaggerConfig(CollectionSettings):
         check_range(self, 1, 4096, "batch_size")
         check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
         check_range(self, 0, 8, "augment_shift")
-        check_range(self, 0, 1, "explore_noise")
         check_range(self, MIN_IMAGE_SIZE, MAX_IMAGE_SIZE, "image_size")
         check_range(self, 0, SEED_LIMIT - 1, "seed")
         if self.retrain_epochs == 0 and self.train_steps == 0:
@@ -346,7 +342,6 @@ def _train(
         batch_size=cfg.batch_size,
         generator=generator,
         device=device,
-        progress=cfg.progress,
         shift=cfg.augment_shift,
         precision=cfg.precision,
     )
@@ -533,11 +528,10 @@ def _save(
 
 def run_name(task: Task, cfg: DaggerConfig) -> str:
     """The task and every setting that differs from the task's defaults, e.g. franka_pick-beta_base=0.3-seed=1."""
-    settings = {f.name: getattr(cfg, f.name) for f in fields(cfg) if getattr(cfg, f.name) != f.default}
+    settings = identifying_settings(cfg)
     if cfg.demos:  # by content, as in the run's identity
-        settings["demos"] = digest(Path(cfg.demos).read_bytes())[:12]
-    ignored = RESUME_MAY_CHANGE + PATH_SETTINGS + ("tensorboard",)
-    return "-".join([task.name, *(f"{k}={v}" for k, v in settings.items() if k not in ignored)])
+        settings["demos"] = settings["demos"].removeprefix("sha256:")[:12]
+    return "-".join([task.name, *(f"{k}={v}" for k, v in settings.items())])
 
 
 def _tensorboard(task: Task, cfg: DaggerConfig, done: int) -> SummaryWriter:

@@ -20,8 +20,7 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Iterable
-from dataclasses import asdict, fields
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +29,6 @@ from torch import nn
 from tqdm import tqdm
 
 from common.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from common.collection import COLLECTION_DEFAULTS
 from common.dataset import SHARD_GLOB, AggregatedDataset, digest, shard_path
 from common.fileio import atomic_write_bytes
 from common.task import TaskKwargs
@@ -41,32 +39,11 @@ OPTIMIZER_FILE = "optimizer.pth"
 BEST_FILE = "best.pth"
 LEARNING_CURVE_FILE = "learning_curve.png"
 LOCK_FILE = ".run.lock"
-MANIFEST_FORMAT = "dagger-run/2"
+MANIFEST_FORMAT = "dagger-run/3"
 # Settings a resumed run may change: they alter neither the data nor the weights.
-RESUME_MAY_CHANGE = (
-    "iterations",
-    "resume",
-    "overwrite",
-    "progress",
-    "device",
-    "verbose",
-    "num_envs",
-    "tensorboard",
-    "fps",
-)
+RESUME_MAY_CHANGE = ("iterations", "resume", "overwrite", "device", "verbose", "num_envs", "tensorboard", "fps")
 # Where the run is, not what it is: a run moved as a whole is the same run.
 PATH_SETTINGS = ("models_dir", "data_dir")
-# Settings added after runs had been saved, each with the value that behaves as the code did
-# before it. At that value a setting is left out of a run's identity, so that the runs saved
-# before it keep theirs (and the benchmark's cache its keys). collect_horizon, train_patience
-# and train_epochs are no longer settings; runs saved with them at these values resume.
-ADDED_SETTINGS = {
-    "collect_horizon": 0,
-    "train_patience": 0,
-    "precision": "fp32",
-    "train_epochs": 0.0,
-    **COLLECTION_DEFAULTS,
-}
 
 
 class ResumeError(ValueError):
@@ -82,18 +59,71 @@ def validation_score(row: dict[str, Any]) -> tuple[float, float]:
     return row["val_success_rate"], -row["val_mean_final_error"]
 
 
-def identifying_settings(config: dict[str, Any], ignored: Iterable[str]) -> dict[str, Any]:
-    """The settings of `config` that tell runs apart: all but `ignored`, and an added one at its old behaviour."""
-    ignored = set(ignored)
-    return {
-        k: v for k, v in config.items() if k not in ignored and not (k in ADDED_SETTINGS and v == ADDED_SETTINGS[k])
-    }
+def identifying_settings(cfg: Any) -> dict[str, Any]:
+    """The settings of a run's config (a DaggerConfig) that tell it apart from the run of its Config's defaults.
+
+    A setting at its default is left out, so that adding a setting, at a default that behaves as
+    the code did before, changes no existing run's identity. Settings a resume may change, and
+    the run's folders, are left out too. A demonstrations shard (--demos) counts by its content:
+    its SHA-256 stands for its path.
+    """
+    defaults = asdict(type(cfg)())
+    ignored = set(RESUME_MAY_CHANGE + PATH_SETTINGS)
+    kept = {k: v for k, v in asdict(cfg).items() if k not in ignored and v != defaults[k]}
+    if kept.get("demos"):
+        kept["demos"] = "sha256:" + digest(Path(cfg.demos).read_bytes())
+    return kept
 
 
-def run_identity(config: dict[str, Any]) -> str:
-    """The digest of the settings that a run's data and weights depend on, whatever its length and place."""
-    kept = identifying_settings(config, RESUME_MAY_CHANGE + PATH_SETTINGS)
-    return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
+def run_identity(cfg: Any) -> str:
+    """The digest of the settings that a run's data and weights depend on, whatever its length and place.
+
+    The task is not in it: the manifest, every checkpoint and every shard name their task apart.
+    """
+    return hashlib.sha256(json.dumps(identifying_settings(cfg), sort_keys=True).encode()).hexdigest()
+
+
+def saved_run(models_dir: Path) -> dict[str, Any] | None:
+    """The manifest in `models_dir`, or None where there is none (or one of an older format).
+
+    Raises:
+        ValueError: naming the file, when it is not a manifest.
+    """
+    path = models_dir / MANIFEST_FILE
+    try:
+        manifest = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"{path}: unreadable run manifest ({type(e).__name__})") from None
+    if not (
+        isinstance(manifest, dict)
+        and isinstance(manifest.get("config"), dict)
+        and isinstance(manifest.get("run_id"), str)
+        and isinstance(manifest.get("completed_iterations"), int)
+    ):
+        raise ValueError(f"{path}: malformed run manifest")
+    return manifest if manifest.get("format") == MANIFEST_FORMAT else None
+
+
+def differing_setting(saved: dict[str, Any], cfg: Any) -> str | None:
+    """The first setting of `cfg` that a saved run's config holds with another value, or None.
+
+    A setting the saved config lacks, added since, is taken at its default. The identity leaves
+    defaults out, so a run saved before a default changed has the identity of a run with the new
+    default: its config, which holds every setting, tells them apart. --demos counts by content,
+    in the identity, not by its path.
+    """
+    defaults = asdict(type(cfg)())
+    for name, value in asdict(cfg).items():
+        if name not in RESUME_MAY_CHANGE + PATH_SETTINGS + ("demos",) and saved.get(name, defaults[name]) != value:
+            return name
+    return None
+
+
+def same_run(manifest: dict[str, Any], cfg: Any) -> bool:
+    """Whether a saved run (its manifest) is the run of `cfg`, whatever its length and place."""
+    return manifest["run_id"] == run_identity(cfg) and differing_setting(manifest["config"], cfg) is None
 
 
 def resume_reads(models_dir: Path, data_dir: Path) -> list[Path]:
@@ -131,9 +161,7 @@ class RunFiles:
         self.task = task
         self.cfg = cfg
         self.config = asdict(cfg)
-        # A demonstrations shard (--demos) counts by its content: its SHA-256 stands for its path.
-        demos = {"demos": "sha256:" + digest(Path(cfg.demos).read_bytes())} if self.config.get("demos") else {}
-        self.run_id = run_identity(self.config | demos)
+        self.run_id = run_identity(cfg)
         self.models_dir = Path(cfg.models_dir)
         self.data_dir = Path(cfg.data_dir)
         self._locks: list[int] = []
@@ -237,16 +265,11 @@ class RunFiles:
         """The saved run's completed iterations, once its settings are shown to agree with cfg."""
         manifest = self._read_manifest()
         saved, done = manifest["config"], manifest["completed_iterations"]
-        # A setting added after the run was saved is taken at the value that behaves as the run did.
-        defaults = {f.name: f.default for f in fields(self.cfg)} | ADDED_SETTINGS
-        for name, value in self.config.items():
-            if name in RESUME_MAY_CHANGE + PATH_SETTINGS + ("demos",):  # demos: by content, in the identity
-                continue
-            if saved.get(name, defaults[name]) != value:
-                flag = "--" + name.replace("_", "-")
-                raise ResumeError(
-                    f"cannot resume: {flag} is {value!r} but the saved run used {saved.get(name, defaults[name])!r}"
-                )
+        name = differing_setting(saved, self.cfg)
+        if name is not None:
+            flag = "--" + name.replace("_", "-")
+            used = saved.get(name, getattr(type(self.cfg)(), name))
+            raise ResumeError(f"cannot resume: {flag} is {self.config[name]!r} but the saved run used {used!r}")
         if manifest["run_id"] != self.run_id:
             raise ResumeError(
                 f"{self.models_dir / MANIFEST_FILE}: the manifest's run identity does not match its settings"

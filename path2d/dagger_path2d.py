@@ -2,7 +2,7 @@
 
     python -m path2d.dagger_path2d                  # the report's settings: b = 0.9, T = 100, lr = 1e-4
     python path2d/dagger_path2d.py                  # the same, run as a file
-    python -m path2d.dagger_path2d --layout-mode random --field --models-dir models/path2d_random \
+    python -m path2d.dagger_path2d --layout-mode random --policy field --models-dir models/path2d_random \
         --data-dir data/path2d_random               # new squares and goal every episode
     python -m path2d.dagger_path2d --help           # every flag and its default
 """
@@ -25,6 +25,7 @@ from common.dagger import DaggerConfig, dagger_main
 from common.task import TaskKwargs
 from path2d.expert import FORMULAS
 from path2d.layout import LAYOUT_MODES
+from path2d.model import POLICIES
 from path2d.task import TASK
 
 
@@ -44,17 +45,16 @@ class Config(DaggerConfig):
     layout_mode: str = arg(
         "fixed", "world: the report's fixed layout, or random squares and goal each episode", choices=LAYOUT_MODES
     )
-    batch_norm: bool = arg(False, "batch normalisation in the CNN (helps it learn many different worlds)")
-    field: bool = arg(
-        False,
-        "a CNN that computes an action per place and reads it at the robot (common.model.FieldPolicy): "
-        "it carries over to unseen random layouts",
+    policy: str = arg(
+        "image",
+        "the CNN: image (common.model.ImagePolicy), image-bn (the same with batch normalisation, which helps it "
+        "learn many different worlds) or field (FieldPolicy: an action per place, read at the robot; it carries "
+        "over to unseen random layouts)",
+        choices=POLICIES,
     )
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.field and self.batch_norm:
-            raise ValueError("--batch-norm is for the ImagePolicy; the --field CNN always normalises")
         check_range(self, 0, 100, "kp1", "kp2")
         check_range(self, 1e-6, 1e6, "d", "obstacle_clip")
 
@@ -69,7 +69,11 @@ class Config(DaggerConfig):
                 "obstacle_clip": self.obstacle_clip,
                 "d": self.d,
             },
-            policy={"image_size": self.image_size, "batch_norm": self.batch_norm, "field": self.field},
+            policy={
+                "image_size": self.image_size,
+                "batch_norm": self.policy == "image-bn",
+                "field": self.policy == "field",
+            },
         )
 
 

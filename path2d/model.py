@@ -6,6 +6,8 @@ from torch import nn
 
 from common.model import FieldPolicy, ImagePolicy
 
+POLICIES = ("image", "image-bn", "field")  # dagger_path2d's --policy: ImagePolicy, with batch norm, FieldPolicy
+
 
 def build_policy(
     image_size: int = 64, max_speed: float = 4.0, batch_norm: bool = False, field: bool = False

@@ -57,7 +57,7 @@ def test_a_run_is_its_task_training_command_with_the_flags_that_differ_from_its_
     job = _two_jobs(tmp_path)[0]
     command = jobs.training_command(job)
     assert command[1:3] == ["-m", "path2d.dagger_path2d"] and "--overwrite" in command and "--resume" not in command
-    assert "--no-progress" in command and "--beta-schedule" in command and "--seed" not in command  # seed 0
+    assert "--beta-schedule" in command and "--seed" not in command  # seed 0
     parsed = Path2DConfig(**{**vars(job.cfg), "overwrite": True})
     assert parse_config(Path2DConfig, "", command[3:]) == parsed
     assert shlex.join(command).count("--models-dir") == 1

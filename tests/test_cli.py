@@ -101,7 +101,6 @@ def _tiny_run(tmp_path, *extra):
         "1",
         "--image-size",
         "32",
-        "--no-progress",
         "--models-dir",
         str(tmp_path / "m"),
         "--data-dir",

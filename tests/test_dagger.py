@@ -101,7 +101,7 @@ def test_same_seed_gives_the_same_dataset_and_weights(tmp_path):
 
 
 def test_training_configs_hand_their_settings_to_env_expert_and_policy():
-    kwargs = Config(layout_mode="random", batch_norm=True).task_kwargs()
+    kwargs = Config(layout_mode="random", policy="image-bn").task_kwargs()
     assert kwargs.env == {"image_size": 64, "layout_mode": "random"}
     assert kwargs.policy == {"image_size": 64, "batch_norm": True, "field": False}
     assert kwargs.expert == {"formula": "robust", "kp1": 1.0, "kp2": 2.0, "obstacle_clip": 150.0, "d": 20.0}

@@ -245,7 +245,7 @@ def test_a_non_finite_loss_stops_the_run_and_saves_nothing(tmp_path, monkeypatch
     ("manifest", "message"),
     [
         ("[1, 2]", "not a run manifest of this version"),
-        ('{"format": "dagger-run/2", "task": "path2d", "completed_iterations": "one"}', "malformed run manifest"),
+        ('{"format": "dagger-run/3", "task": "path2d", "completed_iterations": "one"}', "malformed run manifest"),
     ],
 )
 def test_a_malformed_manifest_is_refused_naming_it(finished, tmp_path, manifest, message):

@@ -60,7 +60,6 @@ def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path, var
         image_size=32,
         models_dir=str(tmp_path / "m"),
         data_dir=str(tmp_path / "d"),
-        progress=False,
         device="cpu",
         variant=variant,
         goal_mode=goal_mode,

@@ -150,7 +150,7 @@ def test_a_third_task_trains_replays_demonstrates_and_benchmarks_from_its_folder
         return done.stdout
 
     tiny = ["--iterations", "3", "--steps-per-iter", "30", "--train-steps", "10", "--val-episodes", "2"]
-    trained = run("-m", "reach.dagger_reach", *tiny, "--no-progress")
+    trained = run("-m", "reach.dagger_reach", *tiny)
     assert "done: 3 iterations" in trained
     manifest = json.loads((tmp_path / "models" / "reach" / "run.json").read_text())
     assert manifest["task"] == "reach" and manifest["completed_iterations"] == 3

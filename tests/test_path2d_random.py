@@ -147,7 +147,7 @@ def test_short_dagger_run_saves_the_random_layout_in_its_checkpoints(tmp_path, m
             str(models),
             "--data-dir",
             str(tmp_path / "data"),
-            *(["--field"] if field else []),
+            *(["--policy", "field"] if field else []),
         ],
     )
     dagger_path2d.main()

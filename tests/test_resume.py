@@ -5,7 +5,7 @@ import os
 import signal
 import subprocess
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import pytest
@@ -14,7 +14,7 @@ from tiny_run import TINY_FLAGS
 from bench.cache import settings_key
 from common.checkpoint import load_checkpoint
 from common.dataset import load_shard
-from common.run_files import ADDED_SETTINGS, run_identity
+from common.run_files import differing_setting, identifying_settings, run_identity
 from path2d.dagger_path2d import Config as Path2DConfig
 
 pytestmark = pytest.mark.slow  # runs the entry points in subprocesses
@@ -153,10 +153,18 @@ def test_starting_over_an_existing_run_is_refused_naming_resume_and_overwrite(un
     assert (uninterrupted / "data" / "iter_001.pkl").read_bytes() == before
 
 
-def test_a_setting_added_later_keeps_the_identity_of_runs_saved_before_it_at_its_old_behaviour():
-    now = asdict(Path2DConfig())
-    before = {k: v for k, v in now.items() if k not in ADDED_SETTINGS}
-    assert run_identity(now) == run_identity(before) and settings_key(now) == settings_key(before)
-    for name in ADDED_SETTINGS:
-        changed = {**now, name: 6 if ADDED_SETTINGS[name] == 5 else 5}
-        assert run_identity(changed) != run_identity(now) and settings_key(changed) != settings_key(now), name
+def test_a_setting_at_its_default_is_left_out_of_the_identity_and_any_other_value_counts(tmp_path):
+    @dataclass
+    class WithAFlagAddedLater(Path2DConfig):
+        added: int = 5
+
+    default = Path2DConfig()
+    assert identifying_settings(default) == {} and identifying_settings(WithAFlagAddedLater()) == {}
+    assert identifying_settings(replace(default, seed=3, iterations=40, models_dir="x")) == {"seed": 3}
+    assert run_identity(replace(default, seed=3)) != run_identity(default)
+    assert run_identity(replace(default, iterations=40, num_envs=2)) == run_identity(default)
+    assert settings_key(replace(default, iterations=40)) != settings_key(default), "the cache keys by length too"
+    # A run saved before a default changed has the identity of the new default's run; its config tells them apart.
+    saved = asdict(replace(default, lr=0.01))
+    assert differing_setting(saved, default) == "lr" and differing_setting(asdict(default), default) is None
+    assert differing_setting({k: v for k, v in saved.items() if k != "lr"}, default) is None, "absent: its default"

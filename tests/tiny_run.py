@@ -3,7 +3,7 @@
 from path2d.dagger_path2d import Config
 
 TINY_FLAGS = ["--steps-per-iter", "40", "--batch-size", "16", "--val-episodes", "2", "--image-size", "32"]
-TINY_FLAGS += ["--no-progress", "--device", "cpu"]
+TINY_FLAGS += ["--device", "cpu"]
 
 
 def tiny_config(run_dir, **overrides):
@@ -17,7 +17,6 @@ def tiny_config(run_dir, **overrides):
         image_size=32,
         models_dir=str(run_dir / "models"),
         data_dir=str(run_dir / "data"),
-        progress=False,
         device="cpu",
     )
     return Config(**(settings | overrides))
