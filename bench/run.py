@@ -141,13 +141,15 @@ class Config:
         False,
         f"smoke check: runs of {QUICK_TRAINING['iterations']} iterations of {QUICK_TRAINING['steps_per_iter']} steps "
         f"on {QUICK_TRAINING['image_size']}-pixel images, few episodes; sets "
-        + ", ".join("--" + k.replace("_", "-") for k in QUICK_BENCH),
+        + ", ".join("--" + k.replace("_", "-") for k in QUICK_BENCH)
+        + " where the command line leaves them at their defaults",
     )
 
     def __post_init__(self) -> None:
-        if self.quick:
+        if self.quick:  # what the command line sets itself stays
             for name, value in QUICK_BENCH.items():
-                setattr(self, name, value)
+                if getattr(self, name) == self.__dataclass_fields__[name].default:
+                    setattr(self, name, value)
         # A smoke check's numbers mean nothing: by default they stay out of docs/.
         self.out = self.out or (str(Path(self.work_dir) / "quick") if self.quick else "docs/results")
         if not self.task_names:

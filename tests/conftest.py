@@ -1,5 +1,28 @@
+import contextlib
+import io
+import json
 import os
+
+import pytest
+from same_runs import EARLIER_FRANKA, QuickBench
 
 # Headless: pygame must never try to open a window or an audio device in the tests.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+
+
+@pytest.fixture(scope="session")
+def quick_bench(tmp_path_factory) -> QuickBench:
+    """The quick benchmark's path2d runs, trained one at a time once per session: the runners' tests' reference."""
+    from bench import run
+
+    folder = tmp_path_factory.mktemp("quick_bench")
+    (folder / "out").mkdir()
+    (folder / "out" / "results.json").write_text(json.dumps({"tasks": {"franka_pick": EARLIER_FRANKA}}))
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        run.main(
+            ["--quick", "--tasks", "path2d", "--out", str(folder / "out"), "--work-dir", str(folder / "work")]
+            + ["--jobs", "1"]
+        )
+    return QuickBench(folder, printed.getvalue(), json.loads((folder / "out" / "results.json").read_text()))

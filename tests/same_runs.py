@@ -1,7 +1,7 @@
 """Whether two benchmark calls gave the same: their numbers, and their caches' weights and shards."""
 
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 
@@ -39,3 +39,18 @@ def run_differences(work: Path, other: Path) -> list[str]:
         if (work / path).read_bytes() != (other / path).read_bytes()
     ]
     return differences
+
+
+class QuickBench(NamedTuple):
+    """One call of bench.run --quick --tasks path2d --jobs 1 (see `quick_bench`)."""
+
+    folder: Path  # its --out is folder/out, its --work-dir folder/work
+    printed: str  # what it printed on stdout
+    results: dict  # its results.json, which held an earlier franka_pick entry before the call
+
+    @property
+    def entry(self) -> dict:
+        return self.results["tasks"]["path2d"]
+
+
+EARLIER_FRANKA = {"date": "earlier", "command": "python -m bench.run --tasks franka_pick", "methods": {}}

@@ -32,9 +32,8 @@ def assert_same_runs(work: Path, other: Path) -> None:
     assert run_differences(work, other) == []
 
 
-def test_two_jobs_at_once_train_the_runs_of_one_at_a_time(tmp_path, capsys):
-    one, one_work = quick(tmp_path, "jobs1", "--jobs", "1")
-    capsys.readouterr()
+def test_two_jobs_at_once_train_the_runs_of_one_at_a_time(tmp_path, capsys, quick_bench):
+    one, one_work = quick_bench.entry, quick_bench.folder / "work"
     two, two_work = quick(tmp_path, "jobs2", "--jobs", "2")
     assert one["config"]["jobs"] == 1 and two["config"]["jobs"] == 2
     assert numbers(two) == numbers(one)
@@ -99,6 +98,12 @@ def test_on_a_terminal_the_iterations_are_a_bar_and_the_starts_and_ends_lines(tm
     assert "path2d bc seed 0: training " in text and "path2d bc seed 0: done in 0:00; 1/2 runs done" in text
     assert f"path2d bc seed 1: FAILED (it broke); its log: {second.log}\n" in text
     assert text.endswith("1/2 runs done, 1 failed in 0:00\n")
+
+
+def test_quick_sets_what_the_command_line_leaves_at_its_default():
+    assert run.Config(quick=True).train_seeds == run.QUICK_BENCH["train_seeds"]
+    assert run.Config(quick=True, train_seeds=1, test_episodes=20).test_episodes == 20
+    assert run.Config(quick=True, train_seeds=1).train_seeds == 1
 
 
 def test_jobs_default_to_the_cores_over_the_threads_per_run(monkeypatch):

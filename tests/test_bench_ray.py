@@ -18,7 +18,7 @@ from common.task import load_task  # noqa: E402
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 
 
-def test_quick_benchmark_on_local_ray_gives_the_numbers_of_one_machine(tmp_path, capsys):
+def test_quick_benchmark_on_local_ray_gives_the_numbers_of_one_machine(tmp_path, capsys, quick_bench):
     # A run that an interrupted call left after its first iteration is resumed on Ray from there.
     cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path / "ray" / "work"))
     started = run.plan(load_task("path2d"), cfg).methods["bc"][1]
@@ -36,7 +36,7 @@ def test_quick_benchmark_on_local_ray_gives_the_numbers_of_one_machine(tmp_path,
     assert ", resuming after iteration 1" in printed and "13/13 runs done, 0 failed in " in printed
     log = (cache.folder(started) / cache.LOG_FILE).read_text()
     assert "resuming after iteration 1 with 30 samples" in log and "done: 2 iterations" in log
-    one, one_work = quick(tmp_path, "jobs1", "--jobs", "1")
+    one, one_work = quick_bench.entry, quick_bench.folder / "work"
     assert on_ray["config"]["ray"] == "local"
     assert numbers(on_ray) == numbers(one)
     assert_same_runs(one_work, ray_work)

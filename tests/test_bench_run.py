@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from same_runs import run_differences
+from same_runs import EARLIER_FRANKA, run_differences
 
 from bench import cache, probes, report, run, stats
 from common.rollout import Episode
@@ -72,17 +72,14 @@ def _quick(tmp_path):
 
 
 @pytest.mark.slow
-def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_path, capsys):
+def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(capsys, quick_bench):
+    folder, results = quick_bench.folder, quick_bench.results
     # An earlier call measured franka_pick into the same file: this call keeps that entry.
-    earlier = {"date": "earlier", "command": "python -m bench.run --tasks franka_pick", "methods": {}}
-    (tmp_path / "out").mkdir()
-    (tmp_path / "out" / "results.json").write_text(json.dumps({"tasks": {"franka_pick": earlier}}))
-    results = _quick(tmp_path)
-    assert results == {"tasks": {"franka_pick": earlier, "path2d": results["tasks"]["path2d"]}}
-    t = results["tasks"]["path2d"]
+    assert results == {"tasks": {"franka_pick": EARLIER_FRANKA, "path2d": quick_bench.entry}}
+    t = quick_bench.entry
     assert (
-        t["command"] == f"python -m bench.run --quick --tasks path2d --out {tmp_path / 'out'} "
-        f"--work-dir {tmp_path / 'work'}"
+        t["command"] == f"python -m bench.run --quick --tasks path2d --out {folder / 'out'} "
+        f"--work-dir {folder / 'work'} --jobs 1"
     )
     assert t["machine"]["cpu_count"] >= 1 and t["config"]["test_episodes"] == 6
     assert set(t) == {
@@ -127,18 +124,18 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(tmp_
     expected = {f"path2d_{n}.png" for n in ("labels", "beta_sweep", "covariate_shift", "train_cost", "visits")}
     assert set(t["figures"]) == expected
     for name in expected:
-        assert (tmp_path / "out" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    printed = capsys.readouterr().out
+        assert (folder / "out" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    printed = quick_bench.printed
     assert "dagger_blend - bc" in printed and "expert         6/6" in printed
     assert "franka_pick" not in printed  # the summary shows only the tasks this call measured
     # 4 methods x 2 seeds, the sweep's other 4 b (b = 0.9 is DAgger blend's seed 0), the retrain run.
     assert printed.count(": training ") == 13
 
     # A second run trains nothing and, evaluating the same weights on the same seeds, finds the same numbers.
-    weights = {p: p.stat().st_mtime_ns for p in (tmp_path / "work").rglob("*.pth")}
-    again = _quick(tmp_path)
+    weights = {p: p.stat().st_mtime_ns for p in (folder / "work").rglob("*.pth")}
+    again = _quick(folder)
     assert ": training " not in capsys.readouterr().out
-    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "work").rglob("*.pth")} == weights
+    assert {p: p.stat().st_mtime_ns for p in (folder / "work").rglob("*.pth")} == weights
     assert again["tasks"]["path2d"]["methods"] == methods and again["tasks"]["path2d"]["curves"] == t["curves"]
 
 

@@ -156,9 +156,9 @@ def test_a_third_task_trains_replays_demonstrates_and_benchmarks_from_its_folder
     assert manifest["task"] == "reach" and manifest["completed_iterations"] == 3
     assert "/3 successes" in run("-m", "reach.replay", "models/reach/best.pth", "--episodes", "3")
     assert "proportional expert: 3/3 successes" in run("-m", "reach.demo_expert", "--episodes", "3")
-    run("-m", "bench.run", "--quick", "--tasks", "reach", "--out", "out", "--work-dir", "bench")
+    run("-m", "bench.run", "--quick", "--train-seeds", "1", "--tasks", "reach", "--out", "out", "--work-dir", "bench")
     results = json.loads((tmp_path / "out" / "results.json").read_text())["tasks"]["reach"]
-    assert results["methods"]["expert"]["successes"] == 6 and "dagger_blend" in results["methods"]
+    assert results["methods"]["expert"]["successes"] == 6 and len(results["methods"]["dagger_blend"]["seeds"]) == 1
     assert results["figures"] == [
         "reach_beta_sweep.png",
         "reach_covariate_shift.png",
