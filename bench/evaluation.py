@@ -147,7 +147,9 @@ def play_all(evaluations: list[Evaluation], processes: int, threads: int) -> Ite
             except BrokenProcessPool:
                 raise WorkerDied(f"evaluation of {evaluation.model or 'the expert'}: its process died") from None
             yield played
-    finally:
+    except BaseException:  # an error, or the caller closed the iterator early
         pool.shutdown(wait=False, cancel_futures=True)
         for process in set(multiprocessing.active_children()) - before:  # the pool's, still playing
             process.terminate()
+        raise
+    pool.shutdown()

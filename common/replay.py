@@ -16,7 +16,7 @@ from common.cli import SEED_LIMIT, arg, check_choices, check_range, run_script
 from common.env_pool import EnvPool
 from common.fileio import atomic_write_bytes, check_writable
 from common.plots import plot_error_curves
-from common.rollout import Actor, evaluate, expert_actor, policy_actor, resolve_device, summarize
+from common.rollout import Actor, evaluate, expert_actor, policy_actor, resolve_device, run_episode, summarize
 from common.task import Task
 
 
@@ -33,9 +33,16 @@ class EpisodesConfig:
     num_envs: int = arg(
         1, "play the episodes in this many env processes (about the free cores; see common/env_pool.py)"
     )
+    breakdown: bool = arg(False, "sort the failed episodes by what went wrong, for a task that knows how")
+    action_noise: float = arg(
+        0.0,
+        "std of Gaussian noise added to every executed action, as a fraction of its bound (seeded by --seed): "
+        "it drives the robot off the driver's own path, as a student's actions do under DAgger",
+    )
 
     def __post_init__(self) -> None:
         check_range(self, 1, 1_000_000, "episodes")
+        check_range(self, 0, 1, "action_noise")
         check_range(self, 1, 64, "num_envs")
         check_range(self, 0, SEED_LIMIT - self.episodes, "seed")
         check_choices(self)
@@ -43,6 +50,8 @@ class EpisodesConfig:
             raise ValueError("--video records offscreen frames and --render human shows a window: choose one")
         if self.num_envs > 1 and self.render == "human":
             raise ValueError("--render human shows one window: use it with --num-envs 1")
+        if self.num_envs > 1 and self.breakdown:
+            raise ValueError("--breakdown watches the episodes in this process: use it with --num-envs 1")
         if self.video and not self.video.lower().endswith(".gif"):
             raise ValueError(f"--video must name a .gif file, got {self.video!r}")
         if self.plot and not self.plot.lower().endswith(".png"):
@@ -156,12 +165,22 @@ def play(
         env = task.make_env(**env_kwargs, render_mode=render_mode)
     except TypeError as e:  # a setting this env does not take
         raise ValueError(f"{label}: env settings {env_kwargs} do not fit {task.name}'s env ({e})") from None
+    if cfg.breakdown and task.breakdown is None:
+        raise ValueError(f"--breakdown: {task.name} names no kinds of failure beyond its outcomes")
     act = make_actor(env)
+    if cfg.action_noise:
+        act = with_noise(act, cfg.action_noise, env.action_space, np.random.default_rng(cfg.seed))
     seeds = range(cfg.seed, cfg.seed + cfg.episodes)
     record = bool(cfg.plot or cfg.video)
+    breakdown = task.breakdown(env) if cfg.breakdown else None
     if cfg.num_envs > 1:
         with EnvPool(task, {**env_kwargs, "render_mode": render_mode}, cfg.num_envs) as pool:
             episodes = pool.evaluate(act, seeds, record=record)
+    elif breakdown:
+        episodes = []
+        for seed in seeds:
+            episodes.append(run_episode(breakdown.env, task, act, seed, record, task.flags))
+            breakdown.record(episodes[-1])
     else:
         episodes = evaluate(env, task, act, seeds, record=record)
     env.close()
@@ -184,6 +203,9 @@ def play(
         "seed": cfg.seed,
         "model": label,
     }
+    if breakdown:
+        lines, result["breakdown"] = breakdown.report()
+        print("\n".join(lines))
     if cfg.json:
         atomic_write_bytes(cfg.json, (json.dumps(result, indent=2) + "\n").encode())
     if cfg.plot:
@@ -194,3 +216,15 @@ def play(
         frames = np.stack([f for ep in episodes for f in ep.frames])
         atomic_write_bytes(cfg.video, iio.imwrite("<bytes>", frames, extension=".gif", duration=40, loop=0))
     return result
+
+
+def with_noise(act: Actor, std: float, space: gym.spaces.Box, rng: np.random.Generator) -> Actor:
+    """`act` with Gaussian noise of `std` times the action bound added to each action, clipped to the bounds."""
+
+    def noisy(obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        action = np.asarray(act(obs, info))
+        return np.clip(action + rng.normal(0.0, std, action.shape) * space.high, space.low, space.high).astype(
+            np.float32
+        )
+
+    return noisy

@@ -21,8 +21,9 @@ shared code relies on this contract, which `tests/test_task_contract.py` checks 
   `Config` (a common.dagger.DaggerConfig) holds the task's defaults; the benchmark varies them.
 - Optionally, `teaching` (common.human.Teaching) says how a person steers the task with keys, for
   `--expert human`; `flags`, `position`, `draw_world` and `speed_reference` say what the benchmark
-  tracks and draws; and an expert with a `phase(info)` method returning an Enum gets D's samples
-  counted per phase in the metrics.
+  tracks and draws; `breakdown` sorts failed episodes by kind for replay's --breakdown; and an
+  expert with a `phase(info)` method returning an Enum gets D's samples counted per phase in the
+  metrics.
 - Every builder takes keyword arguments only, of JSON types: they are stored in each checkpoint
   (`TaskKwargs`), so that replay rebuilds the env and policy from the file alone.
 
@@ -36,7 +37,7 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -48,11 +49,29 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
     from common.dagger import DaggerConfig
+    from common.rollout import Episode
 
 ROOT = Path(__file__).resolve().parents[1]  # the repository: its folders with a task.py are its tasks
 
 Expert = Callable[[dict[str, Any]], np.ndarray]
 """An expert maps the privileged state in an env's `info` to the action it would take."""
+
+
+class Breakdown(Protocol):
+    """Sorts a driver's failed episodes by what went wrong (replay's and demo_expert's --breakdown).
+
+    Attributes:
+        env: the env to play the episodes in: the task's env, wrapped to watch what the driver
+            cannot see, such as the info of an episode's last step.
+    """
+
+    env: gym.Env
+
+    def record(self, episode: Episode) -> None:
+        """Take in an episode just played in `env`."""
+
+    def report(self) -> tuple[list[str], dict[str, Any]]:
+        """The lines to print, and what --json gets under "breakdown"."""
 
 
 class TaskKwargs(NamedTuple):
@@ -83,6 +102,8 @@ class Task:
             under the heatmap, and returns the world's side; None draws no heatmap.
         speed_reference: image size -> a stock env of the same world whose image comes from render(),
             timed against make_env by the benchmark (bench/env_speed.py); None times nothing.
+        breakdown: env -> a Breakdown of its episodes' failures; None: the task has no kinds of
+            failure beyond its outcomes (success, collision, timeout).
     """
 
     name: str
@@ -98,6 +119,7 @@ class Task:
     position: str = ""
     draw_world: Callable[[Axes], float] | None = None
     speed_reference: Callable[[int], gym.Env] | None = None
+    breakdown: Callable[[gym.Env], Breakdown] | None = None
 
     def config(self) -> type[DaggerConfig]:
         """The training script's Config: the task's default settings."""

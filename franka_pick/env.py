@@ -48,8 +48,8 @@ MAX_EE_STEP = 0.05  # panda-gym's Panda: the arm target moves at most 0.05 m per
 # the square. "placed": the cube has been put down there and let go (see FrankaPickEnv._placed).
 SUCCESS_MODES = ("near", "placed")
 # Episode lengths by criterion. 50 is the report's. The FSM expert placed by the placed criterion
-# in 23 steps on average and 30 at most on seeds 0-199 (python -m bench.franka_outcomes --success
-# placed), so 80 gives a student more than twice the expert's slowest episode, time to fetch a
+# in 23 steps on average and 30 at most on seeds 0-199 (python -m franka_pick.demo_expert --success
+# placed --episodes 200), so 80 gives a student more than twice the expert's slowest episode, time to fetch a
 # dropped cube again.
 MAX_STEPS = {"near": 50, "placed": 80}
 # The placed criterion, with numbers read off the expert's episodes (seeds 0-199):
@@ -75,7 +75,7 @@ WORKSPACE_HIGH = (0.3, 0.22, 0.2)
 # moves `push` metres in all along a horizontal direction drawn per episode, whatever the driver
 # commands (it still opens or closes the fingers); the hand, lagging its aim, moves 55-80% of that
 # (a held arm pushed 0.1 m, seeds 0-29). The expert succeeds under the near criterion in 13 steps
-# on average and 17 at most (python -m bench.franka_outcomes, seeds 0-199), so the push lands
+# on average and 17 at most (python -m franka_pick.demo_expert --episodes 200), so the push lands
 # while reaching, grasping or carrying.
 PUSH_START = (3, 12)
 PUSH_STEPS = 2

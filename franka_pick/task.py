@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 
 from common.human import Controls, Teaching
+from common.rollout import Episode
 from common.task import Task
-from franka_pick.env import FrankaPickEnv
+from franka_pick.env import OBJECT_SIZE, PLACED_HEIGHT_TOLERANCE, FrankaPickEnv
 from franka_pick.expert import FSMExpert
 from franka_pick.model import build_policy
 
@@ -70,6 +74,142 @@ def stock_env(image_size: int) -> gym.Env:
     return gym.make("PandaPickAndPlace-v3", render_mode="rgb_array", renderer="Tiny", render_width=n, render_height=n)
 
 
+# --breakdown of replay and demo_expert: a failed episode is put under the first kind that fits.
+#   object off the table    it fell off the table;
+#   at the other goal       sort only: it ended within e of the other shape's goal, held or not;
+#   never grasped           both fingers never touched the cube at once;
+#   held at the end         still in the fingers when time ran out: over the goal (carried there
+#                           and never let go, which the near criterion counts a success) or away;
+#   early release           the fingers opened on the grasped cube away from the goal (the last
+#                           time it left the fingers), and it was not picked up again;
+#   dropped in transit      the cube slipped out of closing fingers away from the goal;
+#   let go over the goal    the cube left the fingers over the square, and then either ended off
+#                           it or lay on it without being placed when time ran out.
+# On the sort task each shape's episodes are also counted: right goal (a success), wrong goal (at
+# the other goal), drop (off the table, early release, dropped in transit) and timeout (the rest).
+DROPS = ("object off the table", "early release", "dropped in transit")
+WRONG_GOAL = "at the other goal"
+SORT_COLUMNS = ("right goal", "wrong goal", "drop", "timeout")
+
+
+@dataclass
+class LetGo:
+    """The last time the cube left the fingers (both touched it, then not).
+
+    Attributes:
+        opened: the gripper command of that step opened the fingers (> 0): a release, not a slip.
+        over_goal: the cube's centre was within the success radius of the goal's, seen from above.
+    """
+
+    opened: bool
+    over_goal: bool
+
+
+class Watch(gym.Wrapper):
+    """Keeps the info of the latest step and the last time the cube left the fingers.
+
+    The actor never sees the info of an episode's last step, which tells how it ended.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.info: dict[str, Any] = {}
+        self.let_go: LetGo | None = None
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, self.info = super().reset(**kwargs)
+        self.let_go = None
+        return obs, self.info
+
+    def step(self, action: np.ndarray) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        before = self.info
+        obs, reward, terminated, truncated, self.info = super().step(action)
+        if before["grasp"] and not self.info["grasp"]:
+            self.let_go = LetGo(float(np.asarray(action)[3]) > 0, over_goal(before, self.unwrapped.distance_threshold))
+        return obs, reward, terminated, truncated, self.info
+
+
+def over_goal(info: dict[str, Any], radius: float) -> bool:
+    """Whether the cube's centre is within `radius` of the goal's, seen from above."""
+    return bool(np.linalg.norm(np.asarray(info["object"])[:2] - np.asarray(info["goal"])[:2]) < radius)
+
+
+def failure(
+    episode: Episode,
+    last_info: dict[str, Any],
+    let_go: LetGo | None,
+    radius: float,
+    other_goals: Sequence[np.ndarray] = (),
+) -> str:
+    """What went wrong in a failed episode (the kinds above).
+
+    Args:
+        episode: the episode, with the "grasp" flag tracked.
+        last_info: the info of its last step.
+        let_go: the last time the cube left the fingers, if it did.
+        radius: the env's success radius.
+        other_goals: the goals of the sort task's other shapes.
+    """
+    if last_info["object"][2] < 0:
+        return "object off the table"
+    if any(over_goal({**last_info, "goal": goal}, radius) for goal in other_goals):
+        return WRONG_GOAL
+    if not episode.ever["grasp"]:
+        return "never grasped"
+    if episode.at_end["grasp"] or let_go is None:
+        return f"held at the end, {'over the goal' if over_goal(last_info, radius) else 'away from the goal'}"
+    if not let_go.over_goal:
+        return "early release" if let_go.opened else "dropped in transit"
+    on_goal = over_goal(last_info, radius) and abs(last_info["object"][2] - OBJECT_SIZE / 2) < PLACED_HEIGHT_TOLERANCE
+    return f"let go over the goal, {'on it but not placed at the end' if on_goal else 'ended off it'}"
+
+
+def outcome(kind: str | None) -> str:
+    """The sort breakdown's column of an episode that failed with `kind` (None: it succeeded)."""
+    if kind is None:
+        return "right goal"
+    if kind == WRONG_GOAL:
+        return "wrong goal"
+    return "drop" if kind in DROPS else "timeout"
+
+
+class FailureBreakdown:
+    """The Franka's common.task.Breakdown: failures by kind with their seeds, grasps, and per shape on the sort task."""
+
+    def __init__(self, env: FrankaPickEnv) -> None:
+        self.env = Watch(env)
+        self.radius = env.distance_threshold
+        self.goals = {shape: np.asarray(goal) for shape, goal in env.scene.goals.items()}
+        self.failed: dict[str, list[int]] = {}
+        self.by_shape: dict[str, Counter[str]] = {shape: Counter() for shape in self.goals}
+        self.grasps = 0
+
+    def record(self, episode: Episode) -> None:
+        info, kind = self.env.info, None
+        self.grasps += episode.ever["grasp"]
+        if not episode.success:
+            others = [goal for shape, goal in self.goals.items() if shape != info["shape"]]
+            kind = failure(episode, info, self.env.let_go, self.radius, others)
+            self.failed.setdefault(kind, []).append(episode.seed)
+        self.by_shape[info["shape"]][outcome(kind)] += 1
+
+    def report(self) -> tuple[list[str], dict[str, Any]]:
+        kinds = Counter({kind: len(seeds) for kind, seeds in self.failed.items()}).most_common()
+        lines = [f"grasped in {self.grasps} episodes"]
+        for kind, count in kinds:
+            shown = ", ".join(map(str, self.failed[kind][:10])) + (", ..." if count > 10 else "")
+            lines.append(f"failed, {kind}: {count} (seeds {shown})")
+        summary: dict[str, Any] = {"grasps": self.grasps, "failures": {kind: self.failed[kind] for kind, _ in kinds}}
+        if len(self.goals) > 1:
+            lines.append(f"{'shape':<8}" + "".join(f"{c:>12}" for c in SORT_COLUMNS) + f"{'episodes':>10}")
+            for shape, tally in self.by_shape.items():
+                lines.append(
+                    f"{shape:<8}" + "".join(f"{tally[c]:>12}" for c in SORT_COLUMNS) + f"{sum(tally.values()):>10}"
+                )
+            summary["by_shape"] = {shape: {c: t[c] for c in SORT_COLUMNS} for shape, t in self.by_shape.items()}
+        return lines, summary
+
+
 TASK = Task(
     name="franka_pick",
     make_env=FrankaPickEnv,
@@ -82,4 +222,5 @@ TASK = Task(
     teaching=TEACHING,
     flags=("grasp",),
     speed_reference=stock_env,
+    breakdown=FailureBreakdown,
 )

@@ -1,5 +1,6 @@
 """The placed success criterion: the cube put down on the goal and let go, not merely brought near it."""
 
+import json
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -8,11 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.franka_outcomes import LetGo, Watch, failure, outcome
 from common.rollout import Episode, expert_actor, run_episode
 from franka_pick.env import MAX_EE_STEP, MAX_STEPS, OBJECT_SIZE, PLACED_MIN_FINGERS, PLACED_STEPS, FrankaPickEnv
 from franka_pick.expert import FSMExpert
-from franka_pick.task import TASK
+from franka_pick.task import TASK, LetGo, Watch, failure, outcome
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 0
@@ -150,16 +150,20 @@ def test_sort_failures_at_the_other_shapes_goal_are_wrong_goals_held_or_not():
     assert [outcome(k) for k in kinds] == ["right goal", "wrong goal", "drop", "drop", "timeout", "timeout"]
 
 
-def test_bench_script_counts_the_experts_placements():
-    out = subprocess.run(
-        [sys.executable, "-m", "bench.franka_outcomes", "--success", "placed", "--episodes", "2", "--seed", "3"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert out.returncode == 0, out.stderr
-    assert "FSM expert, placed criterion, seeds 3..4: 2/2 successes" in out.stdout
+def test_demo_breakdown_counts_the_experts_placements_and_sorts_noisy_failures(tmp_path):
+    def demo(*flags):
+        command = [sys.executable, "-m", "franka_pick.demo_expert", "--success", "placed", "--breakdown", *flags]
+        out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        return out.stdout
+
+    assert "FSM expert: 2/2 successes" in demo("--episodes", "2", "--seed", "3")
+    printed = demo("--episodes", "4", "--action-noise", "0.5", "--json", str(tmp_path / "noisy.json"))
+    result = json.loads((tmp_path / "noisy.json").read_text())
+    failed = {kind: seeds for kind, seeds in result["breakdown"]["failures"].items()}
+    assert failed and sum(map(len, failed.values())) == result["episodes"] - result["successes"]
+    for kind, seeds in failed.items():
+        assert f"failed, {kind}: {len(seeds)} (seeds {', '.join(map(str, seeds))})" in printed
 
 
 def test_expert_actor_places_on_the_sort_and_random_goal_tasks():

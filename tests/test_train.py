@@ -51,6 +51,7 @@ def _fit_brightness(tmp_path, precision, steps=300):
     return fit["val_loss"], model, optimizer, labels[::10].var(axis=0).mean()
 
 
+@pytest.mark.slow  # bfloat16 is emulated, several times slower, on a CPU without its instructions
 def test_bf16_training_fits_as_well_as_fp32_repeats_exactly_and_is_a_different_run(tmp_path):
     fp32_loss, fp32_model, fp32_optimizer, label_variance = _fit_brightness(tmp_path, "fp32")
     bf16_loss, bf16_model, bf16_optimizer, _ = _fit_brightness(tmp_path, "bf16")
