@@ -37,6 +37,7 @@ if not __package__:  # run as a file: import the project from the repository roo
 
 import json
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -44,7 +45,7 @@ import torch
 
 from bench import figures
 from bench.cache import Run
-from bench.jobs import TrainingError, changed_settings, train_seeds, usable_cores
+from bench.jobs import TrainingError, changed_settings, train_locally, train_seeds, usable_cores
 from bench.probes import Probe
 from bench.report import read_results
 from bench.run import METHODS
@@ -181,7 +182,9 @@ def main() -> None:
     # Read before any training, so that a results file that cannot be read stops the call at once.
     committed_curves = read_results(COMMITTED_RESULTS)["tasks"].get(TASK.name, {}).get("curves", {})
     settings = {m: replace(base, **METHODS[m]) for m in cfg.method_names}
-    runs = train_seeds(TASK.name, settings, cfg.seeds, Path(cfg.work_dir), cfg.jobs, threads=1)
+    runs = train_seeds(
+        TASK.name, settings, cfg.seeds, Path(cfg.work_dir), partial(train_locally, parallel=cfg.jobs, threads=1)
+    )
 
     torch.set_num_threads(1)
     seeds = range(cfg.test_episodes)

@@ -288,7 +288,7 @@ def changed_settings(config: type[DaggerConfig], flags: str, option: str, prog: 
 
 
 def train_seeds(
-    task: str, settings: dict[str, DaggerConfig], seeds: int, work_dir: Path, parallel: int, threads: int
+    task: str, settings: dict[str, DaggerConfig], seeds: int, work_dir: Path, runner: Runner
 ) -> dict[str, list[cache.Run]]:
     """Training seeds 0..seeds-1 of each setting, from the cache, trained there first where it lacks them.
 
@@ -299,8 +299,7 @@ def train_seeds(
         settings: label -> training config; its seed is replaced by each training seed.
         seeds: how many training seeds.
         work_dir: the cache (bench.cache.place).
-        parallel: runs at once on this machine.
-        threads: torch threads of each.
+        runner: what trains them (train_locally, or bench.ray_runs.run_on_ray).
 
     Returns:
         label -> the complete runs, by seed.
@@ -312,6 +311,5 @@ def train_seeds(
         label: [cache.place(task, replace(cfg, seed=s), work_dir) for s in range(seeds)]
         for label, cfg in settings.items()
     }
-    jobs = [Job(task, label, configs[label][s]) for s in range(seeds) for label in configs]
-    train_all(jobs, lambda todo, progress: train_locally(todo, progress, parallel, threads))
+    train_all([Job(task, label, configs[label][s]) for s in range(seeds) for label in configs], runner)
     return {label: [cache.load(c) for c in cs] for label, cs in configs.items()}

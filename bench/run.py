@@ -3,6 +3,7 @@
     python -m bench.run                          # both tasks, every default (hours on a 2-core CPU)
     python -m bench.run --quick --tasks path2d   # a smoke check of the whole pipeline
     python -m bench.run --ray auto               # the training runs on a Ray cluster (bench/ray_runs.py)
+    python -m bench.run --tasks path2d --compare "--batch-size 64"   # CPU cost and success against the default
 
 Every training run is the task's own default command (path2d.dagger_path2d.Config,
 franka_pick.dagger_franka.Config) with only what a comparison varies changed: behaviour cloning
@@ -56,13 +57,13 @@ import numpy as np
 import torch
 
 from bench import figures
-from bench.cache import NOT_SETTINGS, Run, load, place
+from bench.cache import NOT_SETTINGS, Run, load, place, settings_key
 from bench.env_speed import OURS, STOCK, compare
 from bench.evaluation import Evaluation, Played, play_all, torch_threads
-from bench.jobs import Job, Runner, TrainingError, train_all, train_locally, usable_cores
+from bench.jobs import Job, Runner, TrainingError, changed_settings, train_all, train_locally, train_seeds, usable_cores
 from bench.probes import describe
 from bench.report import generated_parts, machine, read_results, summary, update_results, write_generated
-from bench.stats import across_seeds, pool_curves, versus
+from bench.stats import across_seeds, pool_curves, versus, wilson_interval
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
 from common.dagger import DaggerConfig, check_test_episodes
@@ -136,6 +137,11 @@ class Config:
         "",
         "train the runs as Ray tasks instead (pip install -e '.[ray]'): the cluster's address "
         "HOST:PORT, auto (the cluster this machine belongs to) or local (a new Ray instance on this machine)",
+    )
+    compare: str = arg(
+        "",
+        "instead of the benchmark: each task's default run against the default with these training flags on top, "
+        'e.g. "--batch-size 32", --train-seeds seeds each; prints CPU seconds and held-out successes per seed',
     )
     quick: bool = arg(
         False,
@@ -480,10 +486,51 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
     return results
 
 
+def compare_settings(cfg: Config) -> None:
+    """--compare: the CPU seconds and held-out successes of each task's default run and of the changed one.
+
+    A run's CPU seconds are those its training process spent, summed over its iterations (the
+    cpu_seconds of each metrics row). They leave out the time other work held the core, but not
+    the slowdown of sharing its caches, so compare runs trained side by side in the same call.
+    """
+    for name in cfg.task_names:
+        task = load_task(name)
+        default = base_config(task, cfg)
+        changed = replace(default, **changed_settings(task.config(), cfg.compare, "--compare", PROG))
+        if settings_key(changed) == settings_key(default):
+            raise ValueError("--compare changes no setting that the data or the weights depend on")
+        settings = {"default": default, cfg.compare: changed}
+        runs = train_seeds(name, settings, cfg.train_seeds, Path(cfg.work_dir), runner(cfg))
+        every = [run for label_runs in runs.values() for run in label_runs]
+        for run in every:
+            if any(row.get("cpu_seconds") is None for row in run.rows):
+                raise ValueError(f"{run.models_dir}: trained before CPU seconds were recorded; delete {run.name}")
+        seeds = tuple(range(cfg.test_episodes))
+        tests = [Evaluation(name, *r.cfg.task_kwargs()[:2], str(r.models_dir / "best.pth"), seeds) for r in every]
+        played = play_all(tests, cfg.evaluation_processes, cfg.threads_per_run)
+        wins = {r.models_dir: sum(e.success for e in p.episodes) for r, p in zip(every, played, strict=True)}
+        n = cfg.test_episodes
+        print(f"\n{name}: {n} test episodes per run (seeds 0-{n - 1}), {cfg.threads_per_run} torch thread(s) per run")
+        print(
+            f"{'training':<34} {'CPU s per seed':<24} {'mean':>6} {'successes per seed':<22} {'pooled':>8}  Wilson 95%"
+        )
+        for label, label_runs in runs.items():
+            cpu = [sum(row["cpu_seconds"] for row in run.rows) for run in label_runs]
+            won = [wins[run.models_dir] for run in label_runs]
+            low, high = wilson_interval(sum(won), n * len(won))
+            print(
+                f"{label:<34} {' '.join(f'{c:.0f}' for c in cpu):<24} {statistics.mean(cpu):>6.0f} "
+                f"{' '.join(f'{w}/{n}' for w in won):<22} {sum(won) / (n * len(won)):>8.3f}  [{low:.3f}, {high:.3f}]"
+            )
+
+
 def main(argv: list[str] | None = None) -> None:
     """Parse the command line (sys.argv when None), measure, print the summary."""
     argv = sys.argv[1:] if argv is None else argv
     cfg = parse_config(Config, __doc__.splitlines()[0], argv, prog=PROG)
+    if cfg.compare:
+        compare_settings(cfg)
+        return
     results = benchmark(cfg, " ".join([PROG, shlex.join(argv)]).strip())
     print(summary({"tasks": {name: results["tasks"][name] for name in cfg.task_names}}))
     print(f"\nwrote {Path(cfg.out) / 'results.json'}")

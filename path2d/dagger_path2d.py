@@ -35,7 +35,7 @@ class Config(DaggerConfig):
 
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/path2d")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/path2d")
-    # Half the CPU time of 64, at the same held-out success over 3 seeds (bench.path2d_cpu_cost).
+    # Half the CPU time of 64, at the same held-out success over 3 seeds (bench.run --compare).
     batch_size: int = new_default(DaggerConfig, "batch_size", 32)
     formula: str = arg("robust", "expert field: robust, or the report's formula as written", choices=FORMULAS)
     kp1: float = arg(1.0, "expert goal gain")

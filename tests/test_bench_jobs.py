@@ -150,3 +150,15 @@ def test_an_evaluation_plays_with_denormals_kept_whatever_training_set():
         assert (tiny * 1.0).item() > 0
     finally:
         torch.set_flush_denormal(False)
+
+
+def test_compare_trains_the_default_and_the_changed_runs_and_prints_their_cost_and_successes(tmp_path, capsys):
+    flags = ["--quick", "--tasks", "path2d", "--train-seeds", "1", "--work-dir", str(tmp_path)]
+    run.main([*flags, "--compare", "--batch-size 8"])
+    printed = capsys.readouterr().out
+    rows = [line.split() for line in printed.splitlines() if line.startswith(("default ", "--batch-size 8 "))]
+    assert [row[0] for row in rows] == ["default", "--batch-size"] and all(row[-4].endswith("/6") for row in rows)
+    folders = sorted(p.name for p in (tmp_path / "path2d").iterdir())
+    assert len(folders) == 2 and not (tmp_path / "quick" / "results.json").exists()  # it writes no results
+    with pytest.raises(ValueError, match="--compare changes no setting that the data or the weights depend on"):
+        run.main([*flags, "--compare", "--num-envs 2"])
