@@ -16,7 +16,7 @@ from typing import Any
 
 from common.dagger import DaggerConfig, run_dagger
 from common.fileio import atomic_write_bytes
-from common.run_files import METRICS_FILE, PATH_SETTINGS, RESUME_MAY_CHANGE, run_identity, same_run, saved_run
+from common.run_files import PATH_SETTINGS, RESUME_MAY_CHANGE, run_identity, same_run, saved_rows, saved_run
 from common.task import Task
 
 # Config fields that neither the data nor the weights depend on, nor the run's length: results.json leaves them out.
@@ -138,5 +138,5 @@ def load(cfg: DaggerConfig) -> Run:
     if not same or done < cfg.iterations:
         raise ValueError(f"{folder(cfg)}: no complete run with these settings in the cache")
     timing = _read_json(folder(cfg) / TIMING_FILE) or {}
-    rows = [json.loads(line) for line in (Path(cfg.models_dir) / METRICS_FILE).read_text().splitlines()]
+    rows = saved_rows(Path(cfg.models_dir))
     return Run(cfg, rows, timing.get("wall_seconds"), timing.get("resumed_after_iteration"))

@@ -5,8 +5,8 @@
     python -m bench.run --ray auto               # the training runs on a Ray cluster (bench/ray_runs.py)
     python -m bench.run --tasks path2d --compare "--batch-size 64"   # CPU cost and success against the default
 
-Every training run is the task's own default command (path2d.dagger_path2d.Config,
-franka_pick.dagger_franka.Config) with only what a comparison varies changed: behaviour cloning
+Every training run is the task's own training command (python -m path2d.dagger_path2d, the
+module its Task names) with only what a comparison varies changed: behaviour cloning
 (BC) is beta = 1 in every iteration, with the same iterations and steps and so the same number
 of expert labels; DAgger mixes with blend or switch; the sweep varies b; the cost comparison
 retrains from scratch. Training seed s is --seed s, so seed 0 is the committed default run.
@@ -15,14 +15,14 @@ A task is its package: --tasks NAME measures the task of NAME.task (common/task.
 every folder of the repository that holds a task.py. A call first plans every run that its tasks
 need, then trains those missing (bench/jobs.py: --jobs training commands at once, each with
 --threads-per-run torch threads, its output in its own train.log; or Ray tasks with --ray), then
-evaluates them. The weights depend on
---threads-per-run, not on --jobs or --ray. Each run is cached under --work-dir in a folder named
-by a hash of its settings (bench/cache.py). A run whose run.json says it completed with those
-settings is reused; an unfinished one is resumed; so a rerun, or one after a kill, trains only
-what is missing. A run that fails is reported with its log and the others are trained; the
-call then stops with an error, before evaluating. Evaluations are redone every time, each in
-an env of its own, --jobs at once (bench/evaluation.py, bench/probes.py, bench/stats.py); the
-numbers depend on --threads-per-run, not on --jobs. With --ray they are played on this machine.
+evaluates them. The weights depend on --threads-per-run, not on --jobs or --ray. Each run is
+cached under --work-dir in a folder named by a hash of its settings (bench/cache.py). A run
+whose run.json says it completed with those settings is reused; an unfinished one is resumed; so
+a rerun, or one after a kill, trains only what is missing. A run that fails is reported with its
+log and the others are trained; the call then stops with an error, before evaluating.
+Evaluations are redone every time, each in an env of its own, --jobs at once
+(bench/evaluation.py, bench/probes.py, bench/stats.py); the numbers depend on --threads-per-run,
+not on --jobs. With --ray they are played on this machine.
 
 Test episodes use seeds 0..N-1, below the validation and collection seeds of training. Writes
 OUT/results.json (every number, and per task the date, command line, machine and settings of

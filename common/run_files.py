@@ -126,6 +126,11 @@ def same_run(manifest: dict[str, Any], cfg: Any) -> bool:
     return manifest["run_id"] == run_identity(cfg) and differing_setting(manifest["config"], cfg) is None
 
 
+def saved_rows(models_dir: Path) -> list[dict[str, Any]]:
+    """The metrics rows of the run in `models_dir`, one per complete iteration."""
+    return [json.loads(line) for line in (models_dir / METRICS_FILE).read_text().splitlines()]
+
+
 def resume_reads(models_dir: Path, data_dir: Path) -> list[Path]:
     """The files that resuming the run in these folders reads, for a runner that ships a run elsewhere.
 
