@@ -92,7 +92,7 @@ def saved_run(models_dir: Path) -> dict[str, Any] | None:
     path = models_dir / MANIFEST_FILE
     try:
         manifest = json.loads(path.read_text())
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # no run there; one that starts will say why it cannot
         return None
     except (OSError, UnicodeDecodeError, ValueError) as e:
         raise ValueError(f"{path}: unreadable run manifest ({type(e).__name__})") from None
