@@ -150,6 +150,7 @@ def test_sort_failures_at_the_other_shapes_goal_are_wrong_goals_held_or_not():
     assert [outcome(k) for k in kinds] == ["right goal", "wrong goal", "drop", "drop", "timeout", "timeout"]
 
 
+@pytest.mark.slow  # runs the entry point in subprocesses
 def test_demo_breakdown_counts_the_experts_placements_and_sorts_noisy_failures(tmp_path):
     def demo(*flags):
         command = [sys.executable, "-m", "franka_pick.demo_expert", "--success", "placed", "--breakdown", *flags]
