@@ -186,7 +186,8 @@ def command_flags(cfg: DaggerConfig) -> list[str]:
         if value == defaults[name]:
             continue
         flag = name.replace("_", "-")
-        flags += [f"--{flag}" if value else f"--no-{flag}"] if isinstance(value, bool) else [f"--{flag}", str(value)]
+        # --name=value: a value that starts with "-" would read as another flag.
+        flags.append((f"--{flag}" if value else f"--no-{flag}") if isinstance(value, bool) else f"--{flag}={value}")
     return flags
 
 
@@ -256,8 +257,9 @@ def train_locally(jobs: list[Job], progress: Progress, parallel: int, threads: i
         return failure
 
     with ThreadPoolExecutor(parallel, thread_name_prefix="bench.jobs") as pool:
-        futures = [pool.submit(train, job) for job in jobs]
+        futures = []
         try:
+            futures += [pool.submit(train, job) for job in jobs]
             return [failure for future in futures if (failure := future.result())]
         finally:  # on an error or an interruption: the commands still running stop, resumable
             with lock:

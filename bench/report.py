@@ -174,7 +174,7 @@ def write_generated(path: Path, parts: dict[str, str]) -> None:
     text = old = path.read_text()
     for key, part in parts.items():
         begin, end = _marked(key)
-        if begin in text and end in text:
+        if begin in text and end in text.split(begin, 1)[1]:
             head, rest = text.split(begin, 1)
             text = f"{head}{begin}\n{part}\n{end}{rest.split(end, 1)[1]}"
     if text != old:
@@ -185,6 +185,6 @@ def generated_in(path: Path, key: str) -> str | None:
     """The lines between `key`'s markers in `path`, or None where it has none."""
     begin, end = _marked(key)
     text = path.read_text()
-    if begin not in text or end not in text:
+    if begin not in text or end not in text.split(begin, 1)[1]:
         return None
     return text.split(begin, 1)[1].split(end, 1)[0].strip("\n")

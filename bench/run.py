@@ -60,7 +60,7 @@ from bench import figures
 from bench.cache import NOT_SETTINGS, Run, load, place, settings_key
 from bench.env_speed import OURS, STOCK, compare
 from bench.evaluation import Evaluation, Played, play_all, torch_threads
-from bench.jobs import Job, Runner, TrainingError, changed_settings, train_all, train_locally, train_seeds, usable_cores
+from bench.jobs import Job, Runner, TrainingError, command_flags, train_all, train_locally, train_seeds, usable_cores
 from bench.probes import describe
 from bench.report import generated_parts, machine, read_results, summary, update_results, write_generated
 from bench.stats import across_seeds, pool_curves, versus, wilson_interval
@@ -493,13 +493,18 @@ def compare_settings(cfg: Config) -> None:
     cpu_seconds of each metrics row). They leave out the time other work held the core, but not
     the slowdown of sharing its caches, so compare runs trained side by side in the same call.
     """
-    for name in cfg.task_names:
-        task = load_task(name)
-        default = base_config(task, cfg)
-        changed = replace(default, **changed_settings(task.config(), cfg.compare, "--compare", PROG))
+    pairs = {}
+    for name in cfg.task_names:  # every task's pair is checked before any trains
+        default = base_config(load_task(name), cfg)
+        # The flags on top of the benchmark's own command for the task, as a user would type them after it.
+        argv = command_flags(default) + shlex.split(cfg.compare)
+        changed = parse_config(type(default), "--compare", argv, prog=f"{PROG} --compare")
+        if changed.seed != default.seed:
+            raise ValueError("--compare is for training settings; --train-seeds sets the seeds")
         if settings_key(changed) == settings_key(default):
-            raise ValueError("--compare changes no setting that the data or the weights depend on")
-        settings = {"default": default, cfg.compare: changed}
+            raise ValueError(f"--compare changes no setting of {name} that the data or the weights depend on")
+        pairs[name] = {"default": default, cfg.compare: changed}
+    for name, settings in pairs.items():
         runs = train_seeds(name, settings, cfg.train_seeds, Path(cfg.work_dir), runner(cfg))
         every = [run for label_runs in runs.values() for run in label_runs]
         for run in every:

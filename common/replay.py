@@ -50,8 +50,9 @@ class EpisodesConfig:
             raise ValueError("--video records offscreen frames and --render human shows a window: choose one")
         if self.num_envs > 1 and self.render == "human":
             raise ValueError("--render human shows one window: use it with --num-envs 1")
-        if self.num_envs > 1 and self.breakdown:
-            raise ValueError("--breakdown watches the episodes in this process: use it with --num-envs 1")
+        if self.num_envs > 1 and (self.breakdown or self.action_noise):
+            # --action-noise: one noise stream runs through the episodes in order, as they play in one env.
+            raise ValueError("--breakdown and --action-noise play the episodes in this process: use --num-envs 1")
         if self.video and not self.video.lower().endswith(".gif"):
             raise ValueError(f"--video must name a .gif file, got {self.video!r}")
         if self.plot and not self.plot.lower().endswith(".png"):

@@ -56,7 +56,7 @@ def test_a_run_is_its_task_training_command_with_the_flags_that_differ_from_its_
     job = _two_jobs(tmp_path)[0]
     command = jobs.training_command(job)
     assert command[1:3] == ["-m", "path2d.dagger_path2d"] and "--overwrite" in command and "--resume" not in command
-    assert "--beta-schedule" in command and "--seed" not in command  # seed 0
+    assert "--beta-schedule=constant" in command and not any(f.startswith("--seed") for f in command)  # seed 0
     parsed = Path2DConfig(**{**vars(job.cfg), "overwrite": True})
     assert parse_config(Path2DConfig, "", command[3:]) == parsed
     assert shlex.join(command).count("--models-dir") == 1
@@ -160,5 +160,7 @@ def test_compare_trains_the_default_and_the_changed_runs_and_prints_their_cost_a
     assert [row[0] for row in rows] == ["default", "--batch-size"] and all(row[-4].endswith("/6") for row in rows)
     folders = sorted(p.name for p in (tmp_path / "path2d").iterdir())
     assert len(folders) == 2 and not (tmp_path / "quick" / "results.json").exists()  # it writes no results
-    with pytest.raises(ValueError, match="--compare changes no setting that the data or the weights depend on"):
+    with pytest.raises(ValueError, match="--compare changes no setting of path2d that the data or the weights"):
         run.main([*flags, "--compare", "--num-envs 2"])
+    with pytest.raises(ValueError, match="--compare is for training settings"):
+        run.main([*flags, "--compare", "--seed 3"])

@@ -60,6 +60,7 @@ def test_the_generated_parts_of_the_docs_are_what_bench_run_writes_from_results_
 
 
 def test_a_rerun_rewrites_only_between_the_markers(tmp_path):
+    begin, end = "<!-- bench.run: results table t -->", "<!-- end of results table t -->"
     doc = tmp_path / "doc.md"
     doc.write_text("before\n<!-- bench.run: results table t -->\nold\n<!-- end of results table t -->\nafter\n")
     write_generated(doc, {"results table t": "| new |", "results table other": "| unused |"})
@@ -68,6 +69,9 @@ def test_a_rerun_rewrites_only_between_the_markers(tmp_path):
         == "before\n<!-- bench.run: results table t -->\n| new |\n<!-- end of results table t -->\nafter\n"
     )
     assert generated_in(doc, "results table t") == "| new |" and generated_in(doc, "results table other") is None
+    doc.write_text(f"{end}\n{begin}\n")  # an end before its beginning marks nothing
+    write_generated(doc, {"results table t": "| new |"})
+    assert doc.read_text() == f"{end}\n{begin}\n" and generated_in(doc, "results table t") is None
 
 
 @pytest.mark.parametrize("name", sorted(_results()))
