@@ -173,7 +173,7 @@ def curve_point(run: Run, iteration: int, test: PushTest) -> dict[str, Any]:
 
 def main() -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], prog=PROG)
-    changes = changed_settings(FrankaConfig, cfg.training, "--training", PROG)
+    changes = changed_settings(FrankaConfig(), cfg.training, "--training", PROG, "--seeds")
     for method in cfg.method_names:
         clash = sorted(set(changes) & set(METHODS[method]))
         if clash:

@@ -268,24 +268,27 @@ def train_locally(jobs: list[Job], progress: Progress, parallel: int, threads: i
                     process.terminate()
 
 
-def changed_settings(config: type[DaggerConfig], flags: str, option: str, prog: str) -> dict[str, Any]:
-    """The settings that training flags change from `config`'s defaults, e.g. {"lr": 1e-3} for "--lr 1e-3".
+def changed_settings(base: DaggerConfig, flags: str, option: str, prog: str, seeds_flag: str) -> dict[str, Any]:
+    """The settings that training flags change in `base`, read as if typed after its own command line.
+
+    E.g. {"lr": 1e-3} for "--lr 1e-3".
 
     Args:
-        config: the task's training config.
+        base: the run the flags go on top of.
         flags: the flags, as one string.
         option: the benchmark's option that gave them, named in errors.
         prog: the benchmark's name.
+        seeds_flag: the benchmark's option that sets the training seeds, named in errors.
 
     Raises:
         ValueError: they set the seed, which a benchmark sets itself. Bad flags end the program with
             one line, as the training script would.
     """
-    changed = parse_config(config, option, shlex.split(flags), prog=f"{prog} {option}")
-    defaults = asdict(config())
-    changes = {k: v for k, v in asdict(changed).items() if v != defaults[k]}
+    argv = command_flags(base) + shlex.split(flags)
+    changed = parse_config(type(base), option, argv, prog=f"{prog} {option}")
+    changes = {k: v for k, v in asdict(changed).items() if v != getattr(base, k)}
     if "seed" in changes:
-        raise ValueError(f"{option} is for training settings; --seeds sets the seeds")
+        raise ValueError(f"{option} is for training settings; {seeds_flag} sets the seeds")
     return changes
 
 

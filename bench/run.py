@@ -60,7 +60,7 @@ from bench import figures
 from bench.cache import NOT_SETTINGS, Run, load, place, settings_key
 from bench.env_speed import OURS, STOCK, compare
 from bench.evaluation import Evaluation, Played, play_all, torch_threads
-from bench.jobs import Job, Runner, TrainingError, command_flags, train_all, train_locally, train_seeds, usable_cores
+from bench.jobs import Job, Runner, TrainingError, changed_settings, train_all, train_locally, train_seeds, usable_cores
 from bench.probes import describe
 from bench.report import generated_parts, machine, read_results, summary, update_results, write_generated
 from bench.stats import across_seeds, pool_curves, versus, wilson_interval
@@ -496,11 +496,7 @@ def compare_settings(cfg: Config) -> None:
     pairs = {}
     for name in cfg.task_names:  # every task's pair is checked before any trains
         default = base_config(load_task(name), cfg)
-        # The flags on top of the benchmark's own command for the task, as a user would type them after it.
-        argv = command_flags(default) + shlex.split(cfg.compare)
-        changed = parse_config(type(default), "--compare", argv, prog=f"{PROG} --compare")
-        if changed.seed != default.seed:
-            raise ValueError("--compare is for training settings; --train-seeds sets the seeds")
+        changed = replace(default, **changed_settings(default, cfg.compare, "--compare", PROG, "--train-seeds"))
         if settings_key(changed) == settings_key(default):
             raise ValueError(f"--compare changes no setting of {name} that the data or the weights depend on")
         pairs[name] = {"default": default, cfg.compare: changed}

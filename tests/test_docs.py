@@ -35,11 +35,6 @@ def _results() -> dict[str, Any]:
     return json.loads(RESULTS_JSON.read_text())["tasks"]
 
 
-def _fenced_blocks(text: str) -> list[str]:
-    """The contents of every ``` block, without the fence lines."""
-    return ["\n".join(block.split("\n")[1:-1]) for block in FENCE.findall(text)]
-
-
 def _prose(text: str) -> str:
     """The text without code blocks, with each inline code span replaced by its content's placeholder."""
     return INLINE_CODE.sub("code", FENCE.sub("", text))

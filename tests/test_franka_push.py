@@ -37,12 +37,12 @@ def test_config_refuses_a_push_the_arm_cannot_make_and_unknown_methods():
 
 @pytest.mark.slow  # plays a Franka episode
 def test_training_flags_reach_the_test_env_and_may_not_set_the_seed():
-    changes = changed_settings(FrankaConfig, "--success placed --precision bf16", "--training", "prog")
+    changes = changed_settings(FrankaConfig(), "--success placed --precision bf16", "--training", "prog", "--seeds")
     assert changes == {"success": "placed", "precision": "bf16"}
     test = PushTest(FrankaConfig(**changes), 0.0, range(1))
     assert test.env.unwrapped.success == "placed"
     test.env.close()
     with pytest.raises(ValueError, match="--seeds sets the seeds"):
-        changed_settings(FrankaConfig, "--seed 3", "--training", "prog")
+        changed_settings(FrankaConfig(), "--seed 3", "--training", "prog", "--seeds")
     with pytest.raises(SystemExit):
-        changed_settings(FrankaConfig, "--success nowhere", "--training", "prog")
+        changed_settings(FrankaConfig(), "--success nowhere", "--training", "prog", "--seeds")
