@@ -4,6 +4,8 @@
     python -m bench.run --quick --tasks path2d   # a smoke check of the whole pipeline
     python -m bench.run --ray auto               # the training runs on a Ray cluster (bench/ray_runs.py)
     python -m bench.run --tasks path2d --compare "--batch-size 64"   # CPU cost and success against the default
+    python -m bench.run --tasks franka_pick --methods bc,dagger_gated --push 0.1   # pushed at test time too
+    python -m bench.run --tasks franka_pick --methods bc,dagger_gated --training "--success placed"
 
 Every training run is the task's own training command (python -m path2d.dagger_path2d, the
 module its Task names) with only what a comparison varies changed: behaviour cloning
@@ -23,6 +25,12 @@ log and the others are trained; the call then stops with an error, before evalua
 Evaluations are redone every time, each in an env of its own, --jobs at once
 (bench/evaluation.py, bench/probes.py, bench/stats.py); the numbers depend on --threads-per-run,
 not on --jobs. With --ray they are played on this machine.
+
+--methods or --compare compare runs instead of the whole benchmark: each method's runs (with
+--compare, also with those flags on top), on the test episodes and, with --push, with the arm
+pushed at test time; a table of CPU seconds, successes and drift (the policy's error to the
+expert on its own states and on the expert's) per training seed, and with --curves its success
+against expert labels.
 
 Test episodes use seeds 0..N-1, below the validation and collection seeds of training. Writes
 OUT/results.json (every number, and per task the date, command line, machine and settings of
@@ -45,7 +53,9 @@ if not __package__:  # run as a file: import the project from the repository roo
 
 import contextlib
 import functools
+import hashlib
 import itertools
+import json
 import os
 import shlex
 import statistics
@@ -68,11 +78,13 @@ from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
 from common.dagger import DaggerConfig, check_test_episodes
 from common.dataset import AggregatedDataset, DatasetError
+from common.fileio import atomic_write_bytes
 from common.rollout import resolve_device
 from common.task import ROOT, Task, load_task, task_names
 from common.train import mse
 
 PROG = "python -m bench.run"
+MSE_KEYS = ("mse_own_states", "mse_expert_states")
 DOCS_RESULTS = ROOT / "docs" / "results"  # the default --out, whose tables README.md and docs/RESULTS.md show
 LOCAL_ONLY = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # "0": Ray binds 127.0.0.1, as it does on a laptop
 METHODS = {  # name -> what it changes in the task's default training config
@@ -83,6 +95,8 @@ METHODS = {  # name -> what it changes in the task's default training config
     # about to be executed (the mixture's) is off by more than half an action bound in some component.
     "dagger_gated": {"gate_threshold": 0.5},
 }
+# What the methods, the beta sweep and the cost comparison set: --training leaves them alone.
+VARIED = {k for changes in METHODS.values() for k in changes} | {"beta_schedule", "beta_base", "retrain_epochs"}
 CURVE_METHODS = ("bc", "dagger_blend", "dagger_gated")
 SWEEP_BASES = (0.0, 0.3, 0.5, 0.7, 0.9)
 # Training settings of --quick: enough to run every step of the pipeline, not to learn anything.
@@ -138,11 +152,16 @@ class Config:
         "train the runs as Ray tasks instead (pip install -e '.[ray]'): the cluster's address "
         "HOST:PORT, auto (the cluster this machine belongs to) or local (a new Ray instance on this machine)",
     )
+    training: str = arg("", "training flags on top of every run's, e.g. \"--success placed\" (the test env's too)")
+    methods: str = arg("", f"instead of the benchmark: compare these methods, of {', '.join(METHODS)}")
     compare: str = arg(
         "",
-        "instead of the benchmark: each task's default run against the default with these training flags on top, "
-        'e.g. "--batch-size 32", --train-seeds seeds each; prints CPU seconds and held-out successes per seed',
+        "instead of the benchmark: compare each method of --methods (by default dagger_blend) with and without "
+        'these training flags on top, e.g. "--batch-size 32"',
     )
+    push: float = arg(0.0, "--methods and --compare: also test with the arm pushed this far, metres (franka_pick)")
+    curves: str = arg("", "--methods and --compare: also draw success against expert labels into this PNG")
+    json: str = arg("", "--methods and --compare: also write every number to this JSON file")
     quick: bool = arg(
         False,
         f"smoke check: runs of {QUICK_TRAINING['iterations']} iterations of {QUICK_TRAINING['steps_per_iter']} steps "
@@ -187,6 +206,21 @@ class Config:
         if not self.ray:
             self.jobs = self.jobs or self.evaluation_processes
         check_test_episodes(self.test_episodes, self.curve_episodes)
+        unknown = sorted(set(self.method_names) - set(METHODS))
+        if unknown:
+            raise ValueError(f"--methods must name some of {', '.join(METHODS)}, got {self.methods!r}")
+        if not self.comparing and (self.push or self.curves or self.json):
+            raise ValueError("--push, --curves and --json are for a comparison: give --methods or --compare")
+
+    @property
+    def comparing(self) -> bool:
+        """Whether the call compares some runs (--methods, --compare) rather than running the whole benchmark."""
+        return bool(self.methods or self.compare)
+
+    @property
+    def method_names(self) -> list[str]:
+        """The methods that a comparison trains, in order."""
+        return list(dict.fromkeys(m for m in self.methods.split(",") if m)) or ["dagger_blend"]
 
     @property
     def evaluation_processes(self) -> int:
@@ -200,8 +234,13 @@ class Config:
 
 
 def base_config(task: Task, cfg: Config) -> DaggerConfig:
-    """The task's default training config (shrunk with --quick) that every run of the benchmark varies."""
-    return replace(task.config()(), device=cfg.device, **(QUICK_TRAINING if cfg.quick else {}))
+    """The task's default training config (shrunk with --quick, --training on top) that every run of the call varies."""
+    base = replace(task.config()(), device=cfg.device, **(QUICK_TRAINING if cfg.quick else {}))
+    changes = changed_settings(base, cfg.training, "--training", PROG, "--train-seeds")
+    varied = sorted(set(changes) & VARIED)
+    if varied:
+        raise ValueError(f"--training sets {', '.join(varied)}, which the benchmark varies itself")
+    return replace(base, **changes)
 
 
 class RunPlan(NamedTuple):
@@ -280,7 +319,9 @@ class TaskBench:
         # The sweep's b of the task's default is DAgger blend's seed 0: each run is tested once, by folder.
         every = [*(r for rs in self.runs.values() for r in rs), *(r for rs in self.sweep_runs.values() for r in rs)]
         self.tested = {r.models_dir: r for r in every}
-        self.on_curves = [(r, i) for m in CURVE_METHODS for r in self.runs[m] for i in self.curve_iterations(r)]
+        self.on_curves = [
+            (r, i) for m in CURVE_METHODS for r in self.runs[m] for i in curve_iterations(r, self.cfg.curve_every)
+        ]
 
     def evaluations(self) -> list[Evaluation]:
         """Every evaluation that `measure` needs, in the order it takes them: the --test-episodes tests first."""
@@ -304,30 +345,6 @@ class TaskBench:
             str(self.device),
         )
 
-    def load(self, path: Path) -> torch.nn.Module:
-        """A checkpoint's policy, on the benchmark's device."""
-        return load_policy(path, self.task)[0].to(self.device)
-
-    def curve_iterations(self, run: Run) -> list[int]:
-        """The iterations of `run` on its curves: every --curve-every'th and the last."""
-        return sorted({*range(1, run.cfg.iterations + 1, self.cfg.curve_every), run.cfg.iterations})
-
-    def expert_states(self, played: Played) -> AggregatedDataset:
-        """The states the expert visited on the curve episodes, with its labels.
-
-        Kept as a dataset shard so that common.train.mse scores policies on it exactly as
-        training scores D.
-        """
-        images, labels = np.stack(played.images), np.stack(played.labels).astype(np.float32)
-        dataset = AggregatedDataset(
-            self.work_dir / self.task.name / "expert_states",
-            self.task.name,
-            images.shape[1:],
-            labels.shape[1],
-        )
-        dataset.aggregate(1, images, labels)
-        return dataset
-
     def measure(self, played: list[Played], out: Path) -> dict[str, Any]:
         """Every measurement of this task; writes its figures to `out`.
 
@@ -344,8 +361,10 @@ class TaskBench:
         results = iter(played)
         expert = next(results)
         tests = {folder: next(results) for folder in self.tested}
-        states = self.expert_states(next(results))
-        curve_rows = {(r.models_dir, i): self.curve_row(r, i, next(results), states) for r, i in self.on_curves}
+        states = expert_states(self.task.name, next(results), self.work_dir / self.task.name / "expert_states")
+        curve_rows = {
+            (r.models_dir, i): curve_row(self.task, r, i, next(results), states, self.device) for r, i in self.on_curves
+        }
 
         def test_stats(run: Run) -> dict[str, Any]:
             return {
@@ -360,7 +379,9 @@ class TaskBench:
             m: across_seeds([test_stats(r) for r in rs]) for m, rs in runs.items()
         }
         curves = {
-            m: pool_curves([[curve_rows[r.models_dir, i] for i in self.curve_iterations(r)] for r in runs[m]])
+            m: pool_curves(
+                [[curve_rows[r.models_dir, i] for i in curve_iterations(r, self.cfg.curve_every)] for r in runs[m]]
+            )
             for m in CURVE_METHODS
         }
         sweep = [{"beta_base": b, **across_seeds([test_stats(r) for r in rs])} for b, rs in self.sweep_runs.items()]
@@ -394,18 +415,6 @@ class TaskBench:
             "figures": sorted(written),
         }
 
-    def curve_row(self, run: Run, iteration: int, played: Played, states: AggregatedDataset) -> dict[str, Any]:
-        """A point of `run`'s curves: its model of `iteration` on the curve episodes and on the expert's states."""
-        policy = self.load(run.models_dir / f"model_{iteration}.pth")
-        return {
-            "iteration": iteration,
-            "expert_labels": run.rows[iteration - 1]["dataset_samples"],
-            "successes": sum(e.success for e in played.episodes),
-            "episodes": len(played.episodes),
-            "mse_own_states": played.mse,
-            "mse_expert_states": mse(policy, states, np.arange(len(states)), self.device),
-        }
-
     def costs(self, defaults: list[Run], retrain: Run) -> dict[str, Any]:
         """Training time against dataset size, bytes per sample, wall times and, if asked for, env speed.
 
@@ -436,6 +445,43 @@ class TaskBench:
                 "rounds": cfg.speed_rounds,
             }
         return costs
+
+
+def expert_states(task: str, played: Played, folder: Path) -> AggregatedDataset:
+    """The states the expert visited in `played` (an evaluation with keep_states), with its labels.
+
+    Kept as a dataset shard in `folder` so that common.train.mse scores policies on it exactly as
+    training scores D.
+    """
+    images, labels = np.stack(played.images), np.stack(played.labels).astype(np.float32)
+    dataset = AggregatedDataset(folder, task, images.shape[1:], labels.shape[1])
+    dataset.aggregate(1, images, labels)
+    return dataset
+
+
+def scored(task: Task, model: Path, played: Played, states: AggregatedDataset, device: torch.device) -> dict[str, Any]:
+    """A checkpoint's successes in `played`, and its error to the expert on its own states and on the expert's."""
+    policy = load_policy(model, task)[0].to(device)
+    return {
+        "successes": sum(e.success for e in played.episodes),
+        "episodes": len(played.episodes),
+        "mse_own_states": played.mse,
+        "mse_expert_states": mse(policy, states, np.arange(len(states)), device),
+    }
+
+
+def curve_row(
+    task: Task, run: Run, iteration: int, played: Played, states: AggregatedDataset, device: torch.device
+) -> dict[str, Any]:
+    """A point of `run`'s curves: its model of `iteration` on the curve episodes and on the expert's states."""
+    model = run.models_dir / f"model_{iteration}.pth"
+    labels = run.rows[iteration - 1]["dataset_samples"]
+    return {"iteration": iteration, "expert_labels": labels, **scored(task, model, played, states, device)}
+
+
+def curve_iterations(run: Run, every: int) -> list[int]:
+    """The iterations of `run` on its curves: every `every`'th and the last."""
+    return sorted({*range(1, run.cfg.iterations + 1, every), run.cfg.iterations})
 
 
 def _cost(row: dict[str, Any]) -> dict[str, Any]:
@@ -486,51 +532,161 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
     return results
 
 
-def compare_settings(cfg: Config) -> None:
-    """--compare: the CPU seconds and held-out successes of each task's default run and of the changed one.
+def compared_settings(task: Task, cfg: Config) -> dict[str, DaggerConfig]:
+    """--methods and --compare: each compared run's settings, by its label in the table."""
+    base, settings = base_config(task, cfg), {}
+    for method in cfg.method_names:
+        settings[method] = replace(base, **METHODS[method])
+        if cfg.compare:
+            run = settings[method]
+            changed = replace(run, **changed_settings(run, cfg.compare, "--compare", PROG, "--train-seeds"))
+            if settings_key(changed) == settings_key(run):
+                raise ValueError(f"--compare changes no setting of {task.name} that the data or the weights depend on")
+            settings[f"{method} {cfg.compare}"] = changed
+    if cfg.push:  # the env refuses a push it cannot make, or has none: before any training
+        try:
+            task.make_env(**{**base.task_kwargs().env, "push": cfg.push}).close()
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"--push {cfg.push:g}: {task.name}'s env cannot push ({e})") from None
+    return settings
+
+
+def compare_runs(cfg: Config) -> dict[str, Any]:
+    """--methods and --compare: train the compared runs of every task, test them, print a table per task.
 
     A run's CPU seconds are those its training process spent, summed over its iterations (the
     cpu_seconds of each metrics row). They leave out the time other work held the core, but not
     the slowdown of sharing its caches, so compare runs trained side by side in the same call.
+    Each run's best.pth, and the expert, play the test episodes in the env the run's own settings
+    make, pushed or not. Drift is a policy's mean squared error to the expert's labels on the
+    states it visits itself ("own") and on those the expert visits in the same episodes ("expert's").
+
+    Returns:
+        Per task, every number printed, and the curves with --curves, as --json writes them.
     """
-    pairs = {}
-    for name in cfg.task_names:  # every task's pair is checked before any trains
-        default = base_config(load_task(name), cfg)
-        changed = replace(default, **changed_settings(default, cfg.compare, "--compare", PROG, "--train-seeds"))
-        if settings_key(changed) == settings_key(default):
-            raise ValueError(f"--compare changes no setting of {name} that the data or the weights depend on")
-        pairs[name] = {"default": default, cfg.compare: changed}
-    for name, settings in pairs.items():
-        runs = train_seeds(name, settings, cfg.train_seeds, Path(cfg.work_dir), runner(cfg))
-        every = [run for label_runs in runs.values() for run in label_runs]
-        for run in every:
+    settings = {name: compared_settings(load_task(name), cfg) for name in cfg.task_names}  # all checked first
+    # bench.run's own curves go beside the compared ones when they have the same settings; read before training.
+    same = cfg.curves and not (cfg.training or cfg.quick)
+    committed = read_results(DOCS_RESULTS / "results.json")["tasks"] if same else {}
+    results = {}
+    for name, labelled in settings.items():
+        runs = train_seeds(name, labelled, cfg.train_seeds, Path(cfg.work_dir), runner(cfg))
+        for run in (run for label_runs in runs.values() for run in label_runs):
             if any(row.get("cpu_seconds") is None for row in run.rows):
                 raise ValueError(f"{run.models_dir}: trained before CPU seconds were recorded; delete {run.name}")
-        seeds = tuple(range(cfg.test_episodes))
-        tests = [Evaluation(name, *r.cfg.task_kwargs()[:2], str(r.models_dir / "best.pth"), seeds) for r in every]
-        played = play_all(tests, cfg.evaluation_processes, cfg.threads_per_run)
-        wins = {r.models_dir: sum(e.success for e in p.episodes) for r, p in zip(every, played, strict=True)}
-        n = cfg.test_episodes
-        print(f"\n{name}: {n} test episodes per run (seeds 0-{n - 1}), {cfg.threads_per_run} torch thread(s) per run")
-        print(
-            f"{'training':<34} {'CPU s per seed':<24} {'mean':>6} {'successes per seed':<22} {'pooled':>8}  Wilson 95%"
-        )
-        for label, label_runs in runs.items():
-            cpu = [sum(row["cpu_seconds"] for row in run.rows) for run in label_runs]
-            won = [wins[run.models_dir] for run in label_runs]
-            low, high = wilson_interval(sum(won), n * len(won))
-            print(
-                f"{label:<34} {' '.join(f'{c:.0f}' for c in cpu):<24} {statistics.mean(cpu):>6.0f} "
-                f"{' '.join(f'{w}/{n}' for w in won):<22} {sum(won) / (n * len(won)):>8.3f}  [{low:.3f}, {high:.3f}]"
+        results[name] = compare_task(load_task(name), cfg, runs)
+        print_comparison(name, cfg, results[name])
+        if cfg.curves:
+            draw_compared_curves(name, cfg, results[name]["curves"], committed.get(name, {}).get("curves", {}))
+    if cfg.json:
+        atomic_write_bytes(cfg.json, (json.dumps(results, indent=2) + "\n").encode())
+    return results
+
+
+def compare_task(task: Task, cfg: Config, runs: dict[str, list[Run]]) -> dict[str, Any]:
+    """The numbers of a comparison of one task: its runs, by label, on each test (and on the curves)."""
+    tests = {"unpushed": {}} | ({f"pushed {cfg.push:g} m": {"push": cfg.push}} if cfg.push else {})
+    device, wanted = resolve_device(cfg.device), {}  # what to play, each once, by a hash of what it is
+
+    def want(run: Run, push: dict[str, float], model: str, episodes: int) -> tuple[str, str]:
+        """The keys of `model`'s evaluation in `run`'s env, and of the expert's there, which keeps its states."""
+        kwargs, keys = run.cfg.task_kwargs(), []
+        for path in (str(run.models_dir / model), ""):
+            e = Evaluation(
+                task.name, kwargs.env | push, kwargs.expert, path, tuple(range(episodes)), not path, cfg.device
             )
+            keys.append(hashlib.sha256(json.dumps(asdict(e), sort_keys=True).encode()).hexdigest()[:16])
+            wanted.setdefault(keys[-1], e)
+        return keys[0], keys[1]
+
+    tested = {
+        (label, test): [want(run, push, "best.pth", cfg.test_episodes) for run in label_runs]
+        for label, label_runs in runs.items()
+        for test, push in tests.items()
+    }
+    on_curves = {
+        label: [
+            [(i, want(run, {}, f"model_{i}.pth", cfg.curve_episodes)) for i in curve_iterations(run, cfg.curve_every)]
+            for run in label_runs
+        ]
+        for label, label_runs in runs.items()
+        if cfg.curves
+    }
+    played = dict(zip(wanted, play_all([*wanted.values()], cfg.evaluation_processes, cfg.threads_per_run), strict=True))
+    states = {  # the expert's, kept as a shard of its own per env to score the policies on
+        key: expert_states(task.name, played[key], Path(cfg.work_dir) / task.name / "expert_states" / key)
+        for key, e in wanted.items()
+        if e.keep_states
+    }
+    rows = {
+        label: {
+            test: [
+                {"seed": run.cfg.seed, "cpu_seconds": sum(row["cpu_seconds"] for row in run.rows)}
+                | scored(task, Path(wanted[m].model), played[m], states[x], device)
+                for run, (m, x) in zip(runs[label], tested[label, test], strict=True)
+            ]
+            for test in tests
+        }
+        for label in runs
+    }
+    first = next(iter(runs))
+    expert = {test: sum(e.success for e in played[tested[first, test][0][1]].episodes) for test in tests}
+    curves = {
+        label: pool_curves(
+            [
+                [curve_row(task, run, i, played[m], states[x], device) for i, (m, x) in points]
+                for run, points in zip(runs[label], per_seed, strict=True)
+            ]
+        )
+        for label, per_seed in on_curves.items()
+    }
+    return {"training": cfg.training, "test_episodes": cfg.test_episodes, "expert": expert, "runs": rows} | (
+        {"curves": curves} if cfg.curves else {}
+    )
+
+
+def print_comparison(name: str, cfg: Config, result: dict[str, Any]) -> None:
+    """A comparison's table of one task: per run label and test, CPU seconds, successes and drift."""
+    n = cfg.test_episodes
+    expert = ", ".join(f"{test} {won}/{n}" for test, won in result["expert"].items())
+    print(
+        f"\n{name}: {n} test episodes per run (seeds 0-{n - 1}), {cfg.threads_per_run} torch thread(s); expert {expert}"
+    )
+    print(
+        f"{'training':<30} {'test':<14} {'CPU s':>6} {'successes per seed':<22} {'pooled':>6} {'Wilson 95%':<15} drift"
+    )
+    for label, by_test in result["runs"].items():
+        for test, per_seed in by_test.items():
+            won = [r["successes"] for r in per_seed]
+            low, high = wilson_interval(sum(won), n * len(won))
+            cpu, own, theirs = (statistics.mean(r[k] for r in per_seed) for k in ("cpu_seconds", *MSE_KEYS))
+            print(
+                f"{label:<30} {test:<14} {cpu:>6.1f} {' '.join(f'{w}/{n}' for w in won):<22} "
+                f"{sum(won) / (n * len(won)):>6.3f} [{low:.3f}, {high:.3f}] {own:.4f} own / {theirs:.4f} expert's"
+            )
+
+
+def draw_compared_curves(
+    name: str, cfg: Config, curves: dict[str, list[dict[str, Any]]], committed: dict[str, Any]
+) -> None:
+    """Print and draw a comparison's label curves of one task, beside `committed` curves of other methods."""
+    shown = {m: rows for m, rows in committed.items() if isinstance(rows, list) and m not in curves} | curves
+    print(f"label curves, success rate at each count of expert labels ({cfg.curve_episodes} episodes per seed):")
+    for label, rows in shown.items():
+        print(f"{label:<30} " + " ".join(f"{r['expert_labels']}:{r['success_rate']:.2f}" for r in rows))
+    path = Path(cfg.curves)
+    if len(cfg.task_names) > 1:
+        path = path.with_stem(f"{path.stem}_{name}")
+    others = ", the others from bench.run" if len(shown) > len(curves) else ""
+    figures.plot_label_curve(shown, path, f"{name}: {', '.join(curves)} here{others}")
 
 
 def main(argv: list[str] | None = None) -> None:
     """Parse the command line (sys.argv when None), measure, print the summary."""
     argv = sys.argv[1:] if argv is None else argv
     cfg = parse_config(Config, __doc__.splitlines()[0], argv, prog=PROG)
-    if cfg.compare:
-        compare_settings(cfg)
+    if cfg.comparing:
+        compare_runs(cfg)
         return
     results = benchmark(cfg, " ".join([PROG, shlex.join(argv)]).strip())
     print(summary({"tasks": {name: results["tasks"][name] for name in cfg.task_names}}))

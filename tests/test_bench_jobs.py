@@ -6,6 +6,7 @@ import shlex
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from same_runs import numbers, run_differences
@@ -152,15 +153,58 @@ def test_an_evaluation_plays_with_denormals_kept_whatever_training_set():
         torch.set_flush_denormal(False)
 
 
-def test_compare_trains_the_default_and_the_changed_runs_and_prints_their_cost_and_successes(tmp_path, capsys):
+def test_a_comparison_trains_each_method_with_and_without_the_flags_and_prints_cost_successes_and_drift(
+    tmp_path, capsys
+):
     flags = ["--quick", "--tasks", "path2d", "--train-seeds", "1", "--work-dir", str(tmp_path)]
-    run.main([*flags, "--compare", "--batch-size 8"])
+    curves, numbers_file = tmp_path / "curves.png", tmp_path / "compared.json"
+    run.main(
+        [*flags, "--methods", "bc", "--compare", "--batch-size 8", "--curves", str(curves), "--json", str(numbers_file)]
+    )
     printed = capsys.readouterr().out
-    rows = [line.split() for line in printed.splitlines() if line.startswith(("default ", "--batch-size 8 "))]
-    assert [row[0] for row in rows] == ["default", "--batch-size"] and all(row[-4].endswith("/6") for row in rows)
-    folders = sorted(p.name for p in (tmp_path / "path2d").iterdir())
+    rows = [line.split() for line in printed.splitlines() if line.startswith("bc ") and "own" in line]
+    assert [row[:2] for row in rows] == [["bc", "unpushed"], ["bc", "--batch-size"]]
+    assert all(row.count("own") == 1 and any(w.endswith("/6") for w in row) for row in rows)
+    compared = json.loads(numbers_file.read_text())["path2d"]
+    assert list(compared["runs"]) == ["bc", "bc --batch-size 8"] and compared["expert"]["unpushed"] == 6
+    (seed0,) = compared["runs"]["bc"]["unpushed"]
+    assert seed0["cpu_seconds"] > 0 and seed0["mse_own_states"] > 0 and seed0["mse_expert_states"] > 0
+    assert [r["expert_labels"] for r in compared["curves"]["bc"]] == [30, 60] and curves.stat().st_size > 0
+    folders = sorted(p.name for p in (tmp_path / "path2d").iterdir() if p.name != "expert_states")
     assert len(folders) == 2 and not (tmp_path / "quick" / "results.json").exists()  # it writes no results
-    with pytest.raises(ValueError, match="--compare changes no setting of path2d that the data or the weights"):
-        run.main([*flags, "--compare", "--num-envs 2"])
-    with pytest.raises(ValueError, match="--compare is for training settings"):
-        run.main([*flags, "--compare", "--seed 3"])
+    assert folders[0].startswith("constant1-blend-") and folders[1].startswith("constant1-blend-")
+
+
+@pytest.mark.parametrize(
+    ("argv", "error"),
+    [
+        (["--compare", "--num-envs 2"], "--compare changes no setting of path2d that the data or the weights"),
+        (["--compare", "--seed 3"], "--compare is for training settings"),
+        (["--methods", "bc", "--push", "0.1"], "--push 0.1: path2d's env cannot push"),
+        (["--methods", "bc", "--training", "--mixing switch"], "--training sets mixing, which the benchmark varies"),
+    ],
+)
+def test_a_comparison_refuses_what_it_cannot_compare_before_training(tmp_path, argv, error):
+    with pytest.raises(ValueError, match=error):
+        run.main(["--quick", "--tasks", "path2d", "--work-dir", str(tmp_path), *argv])
+    assert not (tmp_path / "path2d").exists()
+
+
+def test_a_comparison_has_methods_it_knows_and_the_benchmark_has_no_comparison_options():
+    with pytest.raises(ValueError, match="--methods must name some of bc, dagger_blend"):
+        run.Config(tasks="path2d", methods="bc,dagger")
+    with pytest.raises(ValueError, match="--push, --curves and --json are for a comparison"):
+        run.Config(tasks="path2d", push=0.1)
+    assert run.Config(tasks="path2d").method_names == ["dagger_blend"]
+    assert run.Config(tasks="path2d", methods="bc,dagger_gated,bc").method_names == ["bc", "dagger_gated"]
+
+
+def test_a_pushed_franka_test_is_the_same_for_every_policy_and_a_push_too_far_is_refused():
+    kwargs = load_task("franka_pick").config()().task_kwargs()
+    pushed = evaluation.Evaluation("franka_pick", kwargs.env | {"push": 0.1}, kwargs.expert, "", (0,), True)
+    first, again = evaluation.play(pushed), evaluation.play(pushed)
+    assert len(first.images) > 1 and np.array_equal(np.stack(first.images), np.stack(again.images))
+    unpushed = evaluation.play(replace(pushed, env=kwargs.env))
+    assert not np.array_equal(first.images[-1], unpushed.images[-1])
+    with pytest.raises(ValueError, match=r"--push 0.5: franka_pick's env cannot push \(push must be in \[0, "):
+        run.compared_settings(load_task("franka_pick"), run.Config(tasks="franka_pick", methods="bc", push=0.5))
