@@ -13,7 +13,7 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 @pytest.fixture(scope="session")
 def quick_bench(tmp_path_factory) -> QuickBench:
-    """The quick benchmark's path2d runs, trained one at a time once per session: the runners' tests' reference."""
+    """The quick benchmark's path2d runs, two at a time, once per session: the runners' tests' reference."""
     from bench import run
 
     folder = tmp_path_factory.mktemp("quick_bench")
@@ -23,6 +23,6 @@ def quick_bench(tmp_path_factory) -> QuickBench:
     with contextlib.redirect_stdout(printed):
         run.main(
             ["--quick", "--tasks", "path2d", "--out", str(folder / "out"), "--work-dir", str(folder / "work")]
-            + ["--jobs", "1"]
+            + ["--jobs", "2"]
         )
     return QuickBench(folder, printed.getvalue(), json.loads((folder / "out" / "results.json").read_text()))

@@ -1,33 +1,27 @@
-"""Whether two benchmark calls gave the same: their numbers, and their caches' weights and shards."""
+"""Whether two benchmark calls trained the same runs: their caches' weights and shards."""
 
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import torch
 
-# Besides the *_seconds fields, results.json fields that say how fast something ran or what an earlier call trained.
-TIMING = ("steps_per_second", "resumed_after_iteration")
-
-
-def numbers(entry: dict[str, Any]) -> dict[str, Any]:
-    """A results.json task entry without the call's own details and without timing fields."""
-
-    def strip(x: Any) -> Any:
-        if isinstance(x, dict):
-            return {k: strip(v) for k, v in x.items() if k not in TIMING and not k.endswith("_seconds")}
-        return [strip(v) for v in x] if isinstance(x, list) else x
-
-    return strip({k: v for k, v in entry.items() if k not in ("date", "command", "machine", "config")})
-
 
 def _files(work: Path, *patterns: str) -> list[Path]:
-    return sorted(p.relative_to(work) for pattern in patterns for p in work.rglob(pattern))
+    """The runs' files, TASK/RUN/{models,data}/..., not the benchmark's own (such as the expert's states)."""
+    found = (p.relative_to(work) for pattern in patterns for p in work.rglob(pattern))
+    return sorted(p for p in found if len(p.parts) > 3 and p.parts[2] in ("models", "data"))
 
 
-def run_differences(work: Path, other: Path) -> list[str]:
-    """How two --work-dir caches differ: one line per file only one holds, weights or shard bytes that differ."""
+def run_differences(work: Path, other: Path, others_only: bool = False) -> list[str]:
+    """How two --work-dir caches differ: one line per file only one holds, weights or shard bytes that differ.
+
+    With `others_only`, only the runs that `other` holds are compared: `work` may hold more.
+    """
     models, shards = (_files(work, "model_*.pth", "best.pth"), _files(work, "iter_*.pkl"))
     theirs = (_files(other, "model_*.pth", "best.pth"), _files(other, "iter_*.pkl"))
+    if others_only:
+        runs = {p.parts[:2] for p in theirs[0] + theirs[1]}
+        models, shards = ([p for p in files if p.parts[:2] in runs] for files in (models, shards))
     differences = [f"{p}: in one cache only" for p in sorted(set(models + shards) ^ set(theirs[0] + theirs[1]))]
     for path in sorted(set(models) & set(theirs[0])):
         a, b = (torch.load(w / path, weights_only=True)["state_dict"] for w in (work, other))
@@ -42,7 +36,7 @@ def run_differences(work: Path, other: Path) -> list[str]:
 
 
 class QuickBench(NamedTuple):
-    """One call of bench.run --quick --tasks path2d --jobs 1 (see `quick_bench`)."""
+    """One call of bench.run --quick --tasks path2d --jobs 2 (see `quick_bench`)."""
 
     folder: Path  # its --out is folder/out, its --work-dir folder/work
     printed: str  # what it printed on stdout

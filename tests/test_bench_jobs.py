@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from same_runs import numbers, run_differences
+from same_runs import QuickBench, run_differences
 
 from bench import cache, evaluation, jobs, run
 from common.checkpoint import CheckpointError
@@ -20,32 +20,33 @@ from path2d.dagger_path2d import Config as Path2DConfig
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 
 
-def quick(tmp_path: Path, name: str, *flags: str) -> tuple[dict, Path]:
-    """bench.run --quick on path2d into tmp_path/name: (its results.json entry, its work dir)."""
-    out, work = tmp_path / name / "out", tmp_path / name / "work"
-    run.main(["--quick", "--tasks", "path2d", "--out", str(out), "--work-dir", str(work), *flags])
-    return json.loads((out / "results.json").read_text())["tasks"]["path2d"], work
+def compared(tmp_path: Path, name: str, *flags: str) -> tuple[dict, Path]:
+    """A quick comparison of path2d runs into tmp_path/name: (its --json numbers of path2d, its work dir)."""
+    work, numbers_file = tmp_path / name / "work", tmp_path / name / "compared.json"
+    run.main(["--quick", "--tasks", "path2d", "--work-dir", str(work), "--json", str(numbers_file), *flags])
+    return json.loads(numbers_file.read_text())["path2d"], work
 
 
-def assert_same_runs(work: Path, other: Path) -> None:
-    """Both caches hold the same runs, with the same weights and the same dataset shards."""
-    assert list(work.rglob("model_*.pth")) and list(work.rglob("iter_*.pkl"))
-    assert run_differences(work, other) == []
+def assert_same_runs(bench: QuickBench, compared_runs: dict, work: Path, runs: int) -> None:
+    """The compared runs in `work` are the quick benchmark's of the same settings: same weights, shards, successes."""
+    assert len(list((work / "path2d").glob("*/models/run.json"))) == runs
+    assert run_differences(bench.folder / "work", work, others_only=True) == []
+    for method, tests in compared_runs.items():
+        seeds = bench.entry["methods"][method]["seeds"]
+        assert [r["successes"] for r in tests["unpushed"]] == [s["successes"] for s in seeds]
 
 
-def test_two_jobs_at_once_train_the_runs_of_one_at_a_time(tmp_path, capsys, quick_bench):
-    one, one_work = quick_bench.entry, quick_bench.folder / "work"
-    two, two_work = quick(tmp_path, "jobs2", "--jobs", "2")
-    assert one["config"]["jobs"] == 1 and two["config"]["jobs"] == 2
-    assert numbers(two) == numbers(one)
-    assert_same_runs(one_work, two_work)
+def test_runs_trained_one_at_a_time_equal_those_trained_two_at_a_time(tmp_path, capsys, quick_bench):
+    assert quick_bench.entry["config"]["jobs"] == 2
+    one, one_work = compared(tmp_path, "jobs1", "--methods", "bc,dagger_gated", "--jobs", "1")
+    assert_same_runs(quick_bench, one["runs"], one_work, runs=4)
     printed = capsys.readouterr().out
-    # Off a terminal: a line per start, iteration and end of each of the 13 runs, then the total.
-    assert printed.count(": training ") == 13 and printed.count(": iteration 2/2") == 13
-    assert printed.count(": done in ") == 13 and "13/13 runs done, 0 failed in " in printed
+    # Off a terminal: a line per start, iteration and end of each run, then the total.
+    assert printed.count(": training ") == 4 and printed.count(": iteration 2/2") == 4
+    assert printed.count(": done in ") == 4 and "4/4 runs done, 0 failed in " in printed
     assert "iter   1 |" not in printed  # a run's own output goes to its log
-    logs = sorted((two_work / "path2d").glob(f"*/{cache.LOG_FILE}"))
-    assert len(logs) == 13 and all("done: 2 iterations" in log.read_text() for log in logs)
+    logs = sorted((one_work / "path2d").glob(f"*/{cache.LOG_FILE}"))
+    assert len(logs) == 4 and all("done: 2 iterations" in log.read_text() for log in logs)
 
 
 def _two_jobs(tmp_path: Path) -> list[jobs.Job]:

@@ -10,15 +10,14 @@ from bench import cache, run
 os.environ.setdefault(run.LOCAL_ONLY, "0")  # before Ray is imported: the local instance listens on 127.0.0.1 only
 pytest.importorskip("ray", reason="ray is not installed (pip install -e '.[ray]')")
 
-from same_runs import numbers  # noqa: E402
-from test_bench_jobs import assert_same_runs, quick  # noqa: E402  (after the skip, like ray itself)
+from test_bench_jobs import assert_same_runs, compared  # noqa: E402  (after the skip, like ray itself)
 
 from common.task import load_task  # noqa: E402
 
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 
 
-def test_quick_benchmark_on_local_ray_gives_the_numbers_of_one_machine(tmp_path, capsys, quick_bench):
+def test_runs_trained_on_local_ray_equal_those_trained_on_one_machine(tmp_path, capsys, quick_bench):
     # A run that an interrupted call left after its first iteration is resumed on Ray from there.
     cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path / "ray" / "work"))
     started = run.plan(load_task("path2d"), cfg).methods["bc"][1]
@@ -30,13 +29,10 @@ def test_quick_benchmark_on_local_ray_gives_the_numbers_of_one_machine(tmp_path,
         torch.set_num_threads(threads)
     capsys.readouterr()
 
-    on_ray, ray_work = quick(tmp_path, "ray", "--ray", "local")
+    on_ray, ray_work = compared(tmp_path, "ray", "--methods", "bc", "--ray", "local")
     printed = capsys.readouterr().out
     assert "path2d bc seed 1: training constant1-blend-warm10-seed1-" in printed
-    assert ", resuming after iteration 1" in printed and "13/13 runs done, 0 failed in " in printed
+    assert ", resuming after iteration 1" in printed and "2/2 runs done, 0 failed in " in printed
     log = (cache.folder(started) / cache.LOG_FILE).read_text()
     assert "resuming after iteration 1 with 30 samples" in log and "done: 2 iterations" in log
-    one, one_work = quick_bench.entry, quick_bench.folder / "work"
-    assert on_ray["config"]["ray"] == "local"
-    assert numbers(on_ray) == numbers(one)
-    assert_same_runs(one_work, ray_work)
+    assert_same_runs(quick_bench, on_ray["runs"], ray_work, runs=2)

@@ -79,7 +79,7 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(caps
     t = quick_bench.entry
     assert (
         t["command"] == f"python -m bench.run --quick --tasks path2d --out {folder / 'out'} "
-        f"--work-dir {folder / 'work'} --jobs 1"
+        f"--work-dir {folder / 'work'} --jobs 2"
     )
     assert t["machine"]["cpu_count"] >= 1 and t["config"]["test_episodes"] == 6
     assert set(t) == {
@@ -180,16 +180,30 @@ def test_a_malformed_cache_manifest_is_refused_naming_it(tmp_path, text):
 
 
 def test_two_caches_differ_by_every_weight_shard_and_file_that_one_holds_alone(tmp_path):
-    def cache_with(folder, weight, shard):
-        (folder / "run" / "models").mkdir(parents=True)
-        (folder / "run" / "data").mkdir()
-        torch.save({"state_dict": {"w": torch.tensor([1.0, weight])}}, folder / "run" / "models" / "model_1.pth")
-        (folder / "run" / "data" / "iter_001.pkl").write_bytes(shard)
+    def cache_with(folder, weight, shard, run="run"):
+        (folder / "path2d" / run / "models").mkdir(parents=True)
+        (folder / "path2d" / run / "data").mkdir()
+        torch.save(
+            {"state_dict": {"w": torch.tensor([1.0, weight])}}, folder / "path2d" / run / "models" / "model_1.pth"
+        )
+        (folder / "path2d" / run / "data" / "iter_001.pkl").write_bytes(shard)
         return folder
 
     a = cache_with(tmp_path / "a", 2.0, b"shard")
     assert run_differences(a, cache_with(tmp_path / "b", 2.0, b"shard")) == []
-    assert run_differences(a, cache_with(tmp_path / "c", 2.5, b"shard")) == ["run/models/model_1.pth: other weights"]
-    assert run_differences(a, cache_with(tmp_path / "d", 2.0, b"shart")) == ["run/data/iter_001.pkl: other bytes"]
-    (tmp_path / "d" / "run" / "models" / "best.pth").write_bytes(b"")
-    assert "run/models/best.pth: in one cache only" in run_differences(a, tmp_path / "d")
+    assert run_differences(a, cache_with(tmp_path / "c", 2.5, b"shard")) == [
+        "path2d/run/models/model_1.pth: other weights"
+    ]
+    assert run_differences(a, cache_with(tmp_path / "d", 2.0, b"shart")) == [
+        "path2d/run/data/iter_001.pkl: other bytes"
+    ]
+    (tmp_path / "d" / "path2d" / "run" / "models" / "best.pth").write_bytes(b"")
+    assert "path2d/run/models/best.pth: in one cache only" in run_differences(a, tmp_path / "d")
+    # Only the other's runs: a run that the first cache alone holds is no difference, the benchmark's own files none.
+    cache_with(a, 3.0, b"more", run="another")
+    (a / "path2d" / "expert_states" / "1a46").mkdir(parents=True)
+    (a / "path2d" / "expert_states" / "1a46" / "iter_001.pkl").write_bytes(b"states")
+    assert run_differences(a, tmp_path / "b", others_only=True) == []
+    assert run_differences(a, tmp_path / "b") == [
+        f"path2d/another/{f}: in one cache only" for f in ("data/iter_001.pkl", "models/model_1.pth")
+    ]
