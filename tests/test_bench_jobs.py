@@ -36,6 +36,7 @@ def assert_same_runs(bench: QuickBench, compared_runs: dict, work: Path, runs: i
         assert [r["successes"] for r in tests["unpushed"]] == [s["successes"] for s in seeds]
 
 
+@pytest.mark.xdist_group("quick_bench")  # one worker trains the session's quick benchmark
 def test_runs_trained_one_at_a_time_equal_those_trained_two_at_a_time(tmp_path, capsys, quick_bench):
     assert quick_bench.entry["config"]["jobs"] == 2
     one, one_work = compared(tmp_path, "jobs1", "--methods", "bc,dagger_gated", "--jobs", "1")

@@ -17,6 +17,7 @@ from common.task import load_task  # noqa: E402
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 
 
+@pytest.mark.xdist_group("quick_bench")  # one worker trains the session's quick benchmark
 def test_runs_trained_on_local_ray_equal_those_trained_on_one_machine(tmp_path, capsys, quick_bench):
     # A run that an interrupted call left after its first iteration is resumed on Ray from there.
     cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path / "ray" / "work"))

@@ -72,6 +72,7 @@ def _quick(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("quick_bench")  # one worker trains the session's quick benchmark
 def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(capsys, quick_bench):
     folder, results = quick_bench.folder, quick_bench.results
     # An earlier call measured franka_pick into the same file: this call keeps that entry.
