@@ -10,8 +10,10 @@
 Every training run is the task's own training command (python -m path2d.dagger_path2d, the
 module its Task names) with only what a comparison varies changed: behaviour cloning
 (BC) is beta = 1 in every iteration, with the same iterations and steps and so the same number
-of expert labels; DAgger mixes with blend or switch; the sweep varies b; the cost comparison
-retrains from scratch. Training seed s is --seed s, so seed 0 is the committed default run.
+of expert labels; the report's DAgger mixes with blend or switch, the mixture always acting;
+dagger_gated lets the expert take over (franka_pick's default); the sweep varies b of the default;
+the cost comparison retrains it from scratch. Training seed s is --seed s, so seed 0 of the
+task's default method is its default command.
 
 A task is its package: --tasks NAME measures the task of NAME.task (common/task.py), by default
 every folder of the repository that holds a task.py. A call first plans every run that its tasks
@@ -88,9 +90,10 @@ MSE_KEYS = ("mse_own_states", "mse_expert_states")
 DOCS_RESULTS = ROOT / "docs" / "results"  # the default --out, whose tables README.md and docs/RESULTS.md show
 LOCAL_ONLY = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # "0": Ray binds 127.0.0.1, as it does on a laptop
 METHODS = {  # name -> what it changes in the task's default training config
-    "bc": {"beta_schedule": "constant", "beta_base": 1.0},
-    "dagger_blend": {"mixing": "blend"},
-    "dagger_switch": {"mixing": "switch"},
+    "bc": {"beta_schedule": "constant", "beta_base": 1.0, "gate_threshold": 0.0},
+    # The report's DAgger: the mixture always acts, whatever gate the task's default has.
+    "dagger_blend": {"mixing": "blend", "gate_threshold": 0.0},
+    "dagger_switch": {"mixing": "switch", "gate_threshold": 0.0},
     # The gated expert (common/collection.py): the expert takes over for 5 steps whenever the action
     # about to be executed (the mixture's) is off by more than half an action bound in some component.
     "dagger_gated": {"gate_threshold": 0.5},
@@ -156,7 +159,7 @@ class Config:
     methods: str = arg("", f"instead of the benchmark: compare these methods, of {', '.join(METHODS)}")
     compare: str = arg(
         "",
-        "instead of the benchmark: compare each method of --methods (by default dagger_blend) with and without "
+        "instead of the benchmark: compare each method of --methods (by default the task's default) with and without "
         'these training flags on top, e.g. "--batch-size 32"',
     )
     push: float = arg(0.0, "--methods and --compare: also test with the arm pushed this far, metres (franka_pick)")
@@ -219,8 +222,8 @@ class Config:
 
     @property
     def method_names(self) -> list[str]:
-        """The methods that a comparison trains, in order."""
-        return list(dict.fromkeys(m for m in self.methods.split(",") if m)) or ["dagger_blend"]
+        """The methods that --methods names, in order."""
+        return list(dict.fromkeys(m for m in self.methods.split(",") if m))
 
     @property
     def evaluation_processes(self) -> int:
@@ -231,6 +234,11 @@ class Config:
     def task_names(self) -> list[str]:
         """The tasks asked for, in order."""
         return list(dict.fromkeys(name for name in self.tasks.split(",") if name))
+
+
+def default_method(base: DaggerConfig) -> str:
+    """The method that trains `base` itself: the task's default DAgger (its cost and visits are the default run's)."""
+    return next(m for m, changes in METHODS.items() if settings_key(replace(base, **changes)) == settings_key(base))
 
 
 def base_config(task: Task, cfg: Config) -> DaggerConfig:
@@ -313,6 +321,7 @@ class TaskBench:
         self.kwargs = self.base.task_kwargs()
         self.device = resolve_device(cfg.device)
         self.work_dir = Path(cfg.work_dir)
+        self.default = default_method(self.base)
         self.runs = {method: [load(c) for c in configs] for method, configs in runs_plan.methods.items()}
         self.sweep_runs = {b: [load(c) for c in configs] for b, configs in runs_plan.sweep.items()}
         self.retrain = load(runs_plan.retrain)
@@ -385,8 +394,8 @@ class TaskBench:
             for m in CURVE_METHODS
         }
         sweep = [{"beta_base": b, **across_seeds([test_stats(r) for r in rs])} for b, rs in self.sweep_runs.items()]
-        default, retrain = runs["dagger_blend"][0], self.retrain
-        costs = self.costs(runs["dagger_blend"], retrain)
+        default, retrain = runs[self.default][0], self.retrain
+        costs = self.costs(runs[self.default], retrain)
         title = f"{name}, {cfg.train_seeds} seed(s) pooled"
         written = {
             f"{name}_labels.png": lambda p: figures.plot_label_curve(curves, p, title),
@@ -399,7 +408,7 @@ class TaskBench:
         if self.task.position and self.task.draw_world:
             # Beside the expert, the training seed 0 runs of BC and of the default DAgger.
             visits = {"expert": expert.positions} | {
-                m: tests[runs[m][0].models_dir].positions for m in ("bc", "dagger_blend")
+                m: tests[runs[m][0].models_dir].positions for m in ("bc", self.default)
             }
             written[f"{name}_visits.png"] = lambda p: figures.plot_visits(visits, self.task.draw_world, p, name)
         for file, plot in written.items():
@@ -535,7 +544,7 @@ def benchmark(cfg: Config, command: str) -> dict[str, Any]:
 def compared_settings(task: Task, cfg: Config) -> dict[str, DaggerConfig]:
     """--methods and --compare: each compared run's settings, by its label in the table."""
     base, settings = base_config(task, cfg), {}
-    for method in cfg.method_names:
+    for method in cfg.method_names or [default_method(base)]:
         settings[method] = replace(base, **METHODS[method])
         if cfg.compare:
             run = settings[method]

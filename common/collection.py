@@ -170,7 +170,9 @@ class CollectionSettings:
             raise ValueError(f"--demos: {self.demos} is not a file")
         if self.expert == "privileged":
             return
-        if self.gate_threshold or self.rollin_steps:
+        # A task's default gate gives way to the person's; one asked for on the command line is refused.
+        fields = type(self).__dataclass_fields__
+        if any(getattr(self, name) != fields[name].default for name in ("gate_threshold", "rollin_steps")):
             raise ValueError(f"--expert {self.expert} is its own gate: it excludes --gate-threshold and --rollin-steps")
         schedule, base = getattr(self, "beta_schedule", "constant"), getattr(self, "beta_base", 0.0)
         if schedule != "constant" or base not in (0.0, 1.0):

@@ -41,6 +41,11 @@ class Config(DaggerConfig):
     beta_base: float = new_default(DaggerConfig, "beta_base", 0.3)
     train_steps: int = new_default(DaggerConfig, "train_steps", 600)
     augment_shift: int = new_default(DaggerConfig, "augment_shift", 2)
+    # The gated expert: over 3 training seeds x 200 test episodes, 599/600 near against blend's 570 and
+    # BC's 590, 507/600 with the arm pushed 10 cm (BC 478, blend 460), 556/600 placed (BC 535, blend
+    # 384), with the same labels and steps (docs/RESULTS.md, "Reaching every phase"). On path2d it
+    # loses to blend, whose default stays. --gate-threshold 0 is the report's DAgger.
+    gate_threshold: float = new_default(DaggerConfig, "gate_threshold", 0.5)
     val_episodes: int = new_default(DaggerConfig, "val_episodes", 100)
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")

@@ -197,7 +197,9 @@ def test_a_comparison_has_methods_it_knows_and_the_benchmark_has_no_comparison_o
         run.Config(tasks="path2d", methods="bc,dagger")
     with pytest.raises(ValueError, match="--push, --curves and --json are for a comparison"):
         run.Config(tasks="path2d", push=0.1)
-    assert run.Config(tasks="path2d").method_names == ["dagger_blend"]
+    assert run.Config(tasks="path2d").method_names == []
+    assert run.default_method(load_task("path2d").config()()) == "dagger_blend"
+    assert run.default_method(load_task("franka_pick").config()()) == "dagger_gated"
     assert run.Config(tasks="path2d", methods="bc,dagger_gated,bc").method_names == ["bc", "dagger_gated"]
 
 

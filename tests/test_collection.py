@@ -138,3 +138,17 @@ def test_demonstrations_are_iteration_ones_data_and_join_the_identity_by_content
     assert identity("taught", demos=str(moved)) == identity("taught", demos=str(shard)), "by content, not path"
     moved.write_bytes(shard.read_bytes()[:-1] + b"\0")
     assert identity("taught", demos=str(moved)) != identity("taught", demos=str(shard))
+
+
+def test_the_franka_default_is_the_gated_expert_and_a_person_takes_the_place_of_its_gate():
+    from franka_pick.dagger_franka import Config as FrankaConfig
+
+    bound = np.ones(4)
+    assert isinstance(FrankaConfig().make_gate(bound), DistanceGate) and FrankaConfig().gate_threshold == 0.5
+    assert isinstance(FrankaConfig(gate_threshold=0).make_gate(bound), NoGate)  # the report's DAgger
+    assert isinstance(Config().make_gate(BOUND), NoGate)  # path2d keeps the report's
+    person = {"expert": "scripted", "beta_schedule": "constant", "beta_base": 0.0}
+    FrankaConfig(**person)  # the default gate gives way to the person's
+    for config in (FrankaConfig, Config):
+        with pytest.raises(ValueError, match="--expert scripted is its own gate"):
+            config(**person, gate_threshold=0.3)
