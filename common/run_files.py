@@ -276,9 +276,14 @@ class RunFiles:
             used = saved.get(name, getattr(type(self.cfg)(), name))
             raise ResumeError(f"cannot resume: {flag} is {self.config[name]!r} but the saved run used {used!r}")
         if manifest["run_id"] != self.run_id:
-            raise ResumeError(
-                f"{self.models_dir / MANIFEST_FILE}: the manifest's run identity does not match its settings"
-            )
+            if self.cfg.demos:  # the demonstrations count by content, which the settings do not show
+                raise ResumeError(
+                    f"{self.models_dir / MANIFEST_FILE}: the manifest's run identity does not match its settings "
+                    "(another --demos shard?)"
+                )
+            # Every setting agrees, so the run was saved before one of them became the default, which
+            # the identity now leaves out: it is this run, under the identity its files carry.
+            self.run_id = manifest["run_id"]
         if self.cfg.beta_schedule == "linear" and saved.get("iterations") != self.cfg.iterations:
             raise ResumeError("cannot resume: a linear beta schedule depends on --iterations, which differs")
         if done > self.cfg.iterations:

@@ -1,7 +1,11 @@
 """The collection schemes: the gated expert fires exactly past its threshold, the roll-in follows the seed."""
 
+import json
+from dataclasses import asdict, dataclass
+
 import numpy as np
 import pytest
+import torch
 from tiny_run import tiny_config
 
 from common.collection import DistanceGate, NoGate, RollIn, Turn, action_distance
@@ -152,3 +156,21 @@ def test_the_franka_default_is_the_gated_expert_and_a_person_takes_the_place_of_
     for config in (FrankaConfig, Config):
         with pytest.raises(ValueError, match="--expert scripted is its own gate"):
             config(**person, gate_threshold=0.3)
+
+
+@pytest.mark.slow  # whole runs
+def test_a_run_saved_before_its_setting_became_the_default_resumes_as_that_run(tmp_path):
+    @dataclass
+    class Later(Config):  # the same settings, once the gate at 0.5 is the default
+        gate_threshold: float = 0.5
+
+    first = tiny_config(tmp_path / "a", gate_threshold=0.5, iterations=1)
+    run_dagger(TASK, first)
+    resumed = Later(**{**asdict(first), "iterations": 2, "resume": True})
+    assert RunFiles("path2d", resumed).run_id != RunFiles("path2d", first).run_id
+    run_dagger(TASK, resumed)
+    run_dagger(TASK, tiny_config(tmp_path / "b", gate_threshold=0.5))  # the same run, uninterrupted
+    manifest = json.loads((tmp_path / "a" / "models" / "run.json").read_text())
+    assert manifest["completed_iterations"] == 2 and manifest["run_id"] == RunFiles("path2d", first).run_id
+    a, b = (torch.load(tmp_path / r / "models" / "model_2.pth", weights_only=True)["state_dict"] for r in "ab")
+    assert all(torch.equal(a[k], b[k]) for k in a)
