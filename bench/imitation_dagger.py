@@ -1,14 +1,14 @@
 """path2d DAgger in HumanCompatibleAI's imitation library, the reference to time ours against.
 
-    python -m venv .venv-imitation
-    .venv-imitation/bin/pip install imitation==1.0.1 pygame==2.6.1 matplotlib tqdm imageio
-    OMP_NUM_THREADS=1 .venv-imitation/bin/python -m bench.imitation_dagger --seed 0
+    python -m venv ~/venv-imitation        # outside the repository
+    ~/venv-imitation/bin/pip install imitation==1.0.1 pygame==2.6.1 matplotlib tqdm imageio
+    OMP_NUM_THREADS=1 ~/venv-imitation/bin/python -m bench.imitation_dagger --seed 0
 
 imitation pins gymnasium 0.29, so it lives in an environment of its own and this script reads
 the project from the repository root (it needs none of the project's other requirements than
 those above). It trains imitation's `DAggerTrainer` on our path2d env, APF expert and CNN with
 the settings of `python -m path2d.dagger_path2d`: rounds of T labelled steps (each round's last
-episode cut short where its T run out, so every round adds exactly T labels), beta_i = b^i,
+episode cut short where its T run out, so every round adds exactly T labels), beta_i = b^(i-1),
 and per round N minibatches of B samples with Adam at lr. imitation's BC minimises the negative
 log-likelihood of a Gaussian policy; here its mean is the CNN and its standard deviation is
 fixed at 1, so the loss is half the squared error plus a constant, the loss ours minimises up to
@@ -58,7 +58,7 @@ class Config:
     batches: int = arg(DEFAULTS.train_steps, "minibatches per round (our --train-steps)")
     batch_size: int = arg(DEFAULTS.batch_size, "minibatch size")
     lr: float = arg(DEFAULTS.lr, "Adam learning rate")
-    beta_base: float = arg(DEFAULTS.beta_base, "b: beta_i = b^i, imitation's ExponentialBetaSchedule")
+    beta_base: float = arg(DEFAULTS.beta_base, "b: beta_i = b^(i-1), imitation's ExponentialBetaSchedule")
     test_episodes: int = arg(200, "test episodes of the last round's policy, seeds 0..N-1")
 
 

@@ -61,6 +61,7 @@ import json
 import os
 import shlex
 import statistics
+import tempfile
 from dataclasses import asdict, dataclass, replace
 from datetime import datetime
 from typing import Any, NamedTuple
@@ -80,7 +81,7 @@ from common.checkpoint import CheckpointError, load_policy
 from common.cli import arg, check_minimum, guarded, parse_config
 from common.dagger import DaggerConfig, check_test_episodes
 from common.dataset import AggregatedDataset, DatasetError
-from common.fileio import atomic_write_bytes
+from common.fileio import atomic_write_bytes, check_writable
 from common.rollout import resolve_device
 from common.task import ROOT, Task, load_task, task_names
 from common.train import mse
@@ -214,6 +215,11 @@ class Config:
             raise ValueError(f"--methods must name some of {', '.join(METHODS)}, got {self.methods!r}")
         if not self.comparing and (self.push or self.curves or self.json):
             raise ValueError("--push, --curves and --json are for a comparison: give --methods or --compare")
+        if self.training and not self.comparing and Path(self.out).resolve() == DOCS_RESULTS:
+            raise ValueError("--training runs are not the committed results: give --out, or compare with --methods")
+        for flag, path in (("--json", self.json), ("--curves", self.curves)):
+            if path:
+                check_writable(path, flag)
 
     @property
     def comparing(self) -> bool:
@@ -238,7 +244,10 @@ class Config:
 
 def default_method(base: DaggerConfig) -> str:
     """The method that trains `base` itself: the task's default DAgger (its cost and visits are the default run's)."""
-    return next(m for m, changes in METHODS.items() if settings_key(replace(base, **changes)) == settings_key(base))
+    for method, changes in METHODS.items():
+        if settings_key(replace(base, **changes)) == settings_key(base):
+            return method
+    raise ValueError(f"the default training config is none of the methods {', '.join(METHODS)}")
 
 
 def base_config(task: Task, cfg: Config) -> DaggerConfig:
@@ -325,7 +334,7 @@ class TaskBench:
         self.runs = {method: [load(c) for c in configs] for method, configs in runs_plan.methods.items()}
         self.sweep_runs = {b: [load(c) for c in configs] for b, configs in runs_plan.sweep.items()}
         self.retrain = load(runs_plan.retrain)
-        # The sweep's b of the task's default is DAgger blend's seed 0: each run is tested once, by folder.
+        # The sweep's b of the task's default is its default method's seed 0: each run is tested once, by folder.
         every = [*(r for rs in self.runs.values() for r in rs), *(r for rs in self.sweep_runs.values() for r in rs)]
         self.tested = {r.models_dir: r for r in every}
         self.on_curves = [
@@ -415,6 +424,7 @@ class TaskBench:
             plot(out / file)
         return {
             "training_config": {k: v for k, v in asdict(self.base).items() if k not in NOT_SETTINGS},
+            "default_method": self.default,
             "test_seeds": [0, cfg.test_episodes - 1],
             "methods": methods,
             "dagger_vs_bc": {m: versus(methods[m], methods["bc"]) for m in methods if m.startswith("dagger_")},
@@ -574,9 +584,8 @@ def compare_runs(cfg: Config) -> dict[str, Any]:
         Per task, every number printed, and the curves with --curves, as --json writes them.
     """
     settings = {name: compared_settings(load_task(name), cfg) for name in cfg.task_names}  # all checked first
-    # bench.run's own curves go beside the compared ones when they have the same settings; read before training.
-    same = cfg.curves and not (cfg.training or cfg.quick)
-    committed = read_results(DOCS_RESULTS / "results.json")["tasks"] if same else {}
+    # Read before training: bench.run's own curves go beside the compared ones where they have the same settings.
+    committed = read_results(DOCS_RESULTS / "results.json")["tasks"] if cfg.curves else {}
     results = {}
     for name, labelled in settings.items():
         runs = train_seeds(name, labelled, cfg.train_seeds, Path(cfg.work_dir), runner(cfg))
@@ -586,10 +595,18 @@ def compare_runs(cfg: Config) -> dict[str, Any]:
         results[name] = compare_task(load_task(name), cfg, runs)
         print_comparison(name, cfg, results[name])
         if cfg.curves:
-            draw_compared_curves(name, cfg, results[name]["curves"], committed.get(name, {}).get("curves", {}))
-    if cfg.json:
-        atomic_write_bytes(cfg.json, (json.dumps(results, indent=2) + "\n").encode())
+            draw_compared_curves(name, cfg, results[name]["curves"], same_curves(committed.get(name), cfg))
+        if cfg.json:  # after each task, so that a later task's failure keeps the numbers so far
+            atomic_write_bytes(cfg.json, (json.dumps(results, indent=2) + "\n").encode())
     return results
+
+
+def same_curves(entry: dict[str, Any] | None, cfg: Config) -> dict[str, Any]:
+    """The curves of a committed results entry, where they were scored as this comparison scores its own."""
+    keys = ("quick", "train_seeds", "curve_every", "curve_episodes", "threads_per_run")
+    if not entry or cfg.training or any(entry.get("config", {}).get(k) != getattr(cfg, k) for k in keys):
+        return {}
+    return entry.get("curves", {})
 
 
 def compare_task(task: Task, cfg: Config, runs: dict[str, list[Run]]) -> dict[str, Any]:
@@ -622,11 +639,10 @@ def compare_task(task: Task, cfg: Config, runs: dict[str, list[Run]]) -> dict[st
         if cfg.curves
     }
     played = dict(zip(wanted, play_all([*wanted.values()], cfg.evaluation_processes, cfg.threads_per_run), strict=True))
-    states = {  # the expert's, kept as a shard of its own per env to score the policies on
-        key: expert_states(task.name, played[key], Path(cfg.work_dir) / task.name / "expert_states" / key)
-        for key, e in wanted.items()
-        if e.keep_states
-    }
+    with tempfile.TemporaryDirectory(prefix="expert-states-") as folder:
+        states = {  # the expert's, per env, to score the policies on; a dataset holds its samples in memory
+            key: expert_states(task.name, played[key], Path(folder) / key) for key, e in wanted.items() if e.keep_states
+        }
     rows = {
         label: {
             test: [
@@ -638,8 +654,10 @@ def compare_task(task: Task, cfg: Config, runs: dict[str, list[Run]]) -> dict[st
         }
         for label in runs
     }
-    first = next(iter(runs))
-    expert = {test: sum(e.success for e in played[tested[first, test][0][1]].episodes) for test in tests}
+    expert = {  # per label: a label whose settings change the env has an expert of its own there
+        label: {test: sum(e.success for e in played[tested[label, test][0][1]].episodes) for test in tests}
+        for label in runs
+    }
     curves = {
         label: pool_curves(
             [
@@ -657,7 +675,9 @@ def compare_task(task: Task, cfg: Config, runs: dict[str, list[Run]]) -> dict[st
 def print_comparison(name: str, cfg: Config, result: dict[str, Any]) -> None:
     """A comparison's table of one task: per run label and test, CPU seconds, successes and drift."""
     n = cfg.test_episodes
-    expert = ", ".join(f"{test} {won}/{n}" for test, won in result["expert"].items())
+    experts = {label: ", ".join(f"{t} {won}/{n}" for t, won in by.items()) for label, by in result["expert"].items()}
+    alike = len(set(experts.values())) == 1
+    expert = next(iter(experts.values())) if alike else "; ".join(f"{label}: {c}" for label, c in experts.items())
     print(
         f"\n{name}: {n} test episodes per run (seeds 0-{n - 1}), {cfg.threads_per_run} torch thread(s); expert {expert}"
     )

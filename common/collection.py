@@ -170,7 +170,7 @@ class CollectionSettings:
             raise ValueError(f"--demos: {self.demos} is not a file")
         if self.expert == "privileged":
             return
-        # A task's default gate gives way to the person's; one asked for on the command line is refused.
+        # A task's default gate gives way to the person's; any other gate or roll-in is refused.
         fields = type(self).__dataclass_fields__
         if any(getattr(self, name) != fields[name].default for name in ("gate_threshold", "rollin_steps")):
             raise ValueError(f"--expert {self.expert} is its own gate: it excludes --gate-threshold and --rollin-steps")

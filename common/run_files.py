@@ -109,16 +109,28 @@ def saved_run(models_dir: Path) -> dict[str, Any] | None:
 def differing_setting(saved: dict[str, Any], cfg: Any) -> str | None:
     """The first setting of `cfg` that a saved run's config holds with another value, or None.
 
-    A setting the saved config lacks, added since, is taken at its default. The identity leaves
+    A setting the saved config lacks, added since, is taken at the default it was added with
+    (added_default). The identity leaves
     defaults out, so a run saved before a default changed has the identity of a run with the new
     default: its config, which holds every setting, tells them apart. --demos counts by content,
     in the identity, not by its path.
     """
-    defaults = asdict(type(cfg)())
     for name, value in asdict(cfg).items():
-        if name not in RESUME_MAY_CHANGE + PATH_SETTINGS + ("demos",) and saved.get(name, defaults[name]) != value:
+        if name in RESUME_MAY_CHANGE + PATH_SETTINGS + ("demos",):
+            continue
+        if saved.get(name, added_default(type(cfg), name)) != value:
             return name
     return None
+
+
+def added_default(config: type, name: str) -> Any:
+    """A setting's default in the Config class that declares it: the value a run saved before it existed had.
+
+    A task's Config may give an inherited setting another default (franka_pick's gate), which a run
+    saved before the setting was added did not have.
+    """
+    declaring = next(c for c in reversed(config.__mro__) if name in vars(c).get("__annotations__", {}))
+    return declaring.__dataclass_fields__[name].default
 
 
 def same_run(manifest: dict[str, Any], cfg: Any) -> bool:
@@ -273,7 +285,7 @@ class RunFiles:
         name = differing_setting(saved, self.cfg)
         if name is not None:
             flag = "--" + name.replace("_", "-")
-            used = saved.get(name, getattr(type(self.cfg)(), name))
+            used = saved.get(name, added_default(type(self.cfg), name))
             raise ResumeError(f"cannot resume: {flag} is {self.config[name]!r} but the saved run used {used!r}")
         if manifest["run_id"] != self.run_id:
             if self.cfg.demos:  # the demonstrations count by content, which the settings do not show

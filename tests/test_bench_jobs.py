@@ -3,12 +3,13 @@
 import io
 import json
 import shlex
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from same_runs import QuickBench, run_differences
 
 from bench import cache, evaluation, jobs, run
@@ -17,6 +18,7 @@ from common.cli import parse_config
 from common.task import load_task
 from path2d.dagger_path2d import Config as Path2DConfig
 
+ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 
 
@@ -30,6 +32,7 @@ def compared(tmp_path: Path, name: str, *flags: str) -> tuple[dict, Path]:
 def assert_same_runs(bench: QuickBench, compared_runs: dict, work: Path, runs: int) -> None:
     """The compared runs in `work` are the quick benchmark's of the same settings: same weights, shards, successes."""
     assert len(list((work / "path2d").glob("*/models/run.json"))) == runs
+    assert len(list(work.rglob("model_*.pth"))) == 2 * runs and len(list(work.rglob("iter_*.pkl"))) == 2 * runs
     assert run_differences(bench.folder / "work", work, others_only=True) == []
     for method, tests in compared_runs.items():
         seeds = bench.entry["methods"][method]["seeds"]
@@ -146,13 +149,18 @@ def test_evaluations_in_processes_measure_what_they_measure_here_and_pass_on_the
 
 
 def test_an_evaluation_plays_with_denormals_kept_whatever_training_set():
-    tiny = torch.tensor([1e-39])  # a denormal float32: flushed to zero where training's setting holds
-    torch.set_flush_denormal(True)  # as common/dagger.py leaves a process that trained
-    try:
-        evaluation.play(evaluation.Evaluation("path2d", {}, {}, "", (0,)))
-        assert (tiny * 1.0).item() > 0
-    finally:
-        torch.set_flush_denormal(False)
+    # In a fresh interpreter: torch's worker threads keep the flush setting of the thread that
+    # started them, so a process that trained a run itself (another test) cannot show it here.
+    probe = """
+import torch
+from bench import evaluation
+tiny = torch.tensor([1e-39])  # a denormal float32: flushed to zero where training's setting holds
+torch.set_flush_denormal(True)  # as common/dagger.py leaves a process that trained
+evaluation.play(evaluation.Evaluation("path2d", {}, {}, "", (0,)))
+print((tiny * 1.0).item() > 0)
+"""
+    out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.split()[-1] == "True", out.stderr
 
 
 def test_a_comparison_trains_each_method_with_and_without_the_flags_and_prints_cost_successes_and_drift(
@@ -168,7 +176,7 @@ def test_a_comparison_trains_each_method_with_and_without_the_flags_and_prints_c
     assert [row[:2] for row in rows] == [["bc", "unpushed"], ["bc", "--batch-size"]]
     assert all(row.count("own") == 1 and any(w.endswith("/6") for w in row) for row in rows)
     compared = json.loads(numbers_file.read_text())["path2d"]
-    assert list(compared["runs"]) == ["bc", "bc --batch-size 8"] and compared["expert"]["unpushed"] == 6
+    assert list(compared["runs"]) == ["bc", "bc --batch-size 8"] and compared["expert"]["bc"] == {"unpushed": 6}
     (seed0,) = compared["runs"]["bc"]["unpushed"]
     assert seed0["cpu_seconds"] > 0 and seed0["mse_own_states"] > 0 and seed0["mse_expert_states"] > 0
     assert [r["expert_labels"] for r in compared["curves"]["bc"]] == [30, 60] and curves.stat().st_size > 0
@@ -177,33 +185,7 @@ def test_a_comparison_trains_each_method_with_and_without_the_flags_and_prints_c
     assert folders[0].startswith("constant1-blend-") and folders[1].startswith("constant1-blend-")
 
 
-@pytest.mark.parametrize(
-    ("argv", "error"),
-    [
-        (["--compare", "--num-envs 2"], "--compare changes no setting of path2d that the data or the weights"),
-        (["--compare", "--seed 3"], "--compare is for training settings"),
-        (["--methods", "bc", "--push", "0.1"], "--push 0.1: path2d's env cannot push"),
-        (["--methods", "bc", "--training", "--mixing switch"], "--training sets mixing, which the benchmark varies"),
-    ],
-)
-def test_a_comparison_refuses_what_it_cannot_compare_before_training(tmp_path, argv, error):
-    with pytest.raises(ValueError, match=error):
-        run.main(["--quick", "--tasks", "path2d", "--work-dir", str(tmp_path), *argv])
-    assert not (tmp_path / "path2d").exists()
-
-
-def test_a_comparison_has_methods_it_knows_and_the_benchmark_has_no_comparison_options():
-    with pytest.raises(ValueError, match="--methods must name some of bc, dagger_blend"):
-        run.Config(tasks="path2d", methods="bc,dagger")
-    with pytest.raises(ValueError, match="--push, --curves and --json are for a comparison"):
-        run.Config(tasks="path2d", push=0.1)
-    assert run.Config(tasks="path2d").method_names == []
-    assert run.default_method(load_task("path2d").config()()) == "dagger_blend"
-    assert run.default_method(load_task("franka_pick").config()()) == "dagger_gated"
-    assert run.Config(tasks="path2d", methods="bc,dagger_gated,bc").method_names == ["bc", "dagger_gated"]
-
-
-def test_a_pushed_franka_test_is_the_same_for_every_policy_and_a_push_too_far_is_refused():
+def test_a_pushed_franka_test_episode_plays_the_same_every_time_and_a_push_too_far_is_refused():
     kwargs = load_task("franka_pick").config()().task_kwargs()
     pushed = evaluation.Evaluation("franka_pick", kwargs.env | {"push": 0.1}, kwargs.expert, "", (0,), True)
     first, again = evaluation.play(pushed), evaluation.play(pushed)

@@ -208,3 +208,34 @@ def test_two_caches_differ_by_every_weight_shard_and_file_that_one_holds_alone(t
     assert run_differences(a, tmp_path / "b") == [
         f"path2d/another/{f}: in one cache only" for f in ("data/iter_001.pkl", "models/model_1.pth")
     ]
+
+
+@pytest.mark.parametrize(
+    ("argv", "error"),
+    [
+        (["--compare", "--num-envs 2"], "--compare changes no setting of path2d that the data or the weights"),
+        (["--compare", "--seed 3"], "--compare is for training settings"),
+        (["--methods", "bc", "--push", "0.1"], "--push 0.1: path2d's env cannot push"),
+        (["--methods", "bc", "--training", "--mixing switch"], "--training sets mixing, which the benchmark varies"),
+    ],
+)
+def test_a_comparison_refuses_what_it_cannot_compare_before_training(tmp_path, argv, error):
+    with pytest.raises(ValueError, match=error):
+        run.main(["--quick", "--tasks", "path2d", "--work-dir", str(tmp_path), *argv])
+    assert not (tmp_path / "path2d").exists()
+
+
+def test_a_comparison_has_methods_it_knows_and_the_benchmark_has_no_comparison_options():
+    with pytest.raises(ValueError, match="--methods must name some of bc, dagger_blend"):
+        run.Config(tasks="path2d", methods="bc,dagger")
+    with pytest.raises(ValueError, match="--push, --curves and --json are for a comparison"):
+        run.Config(tasks="path2d", push=0.1)
+    with pytest.raises(ValueError, match="--training runs are not the committed results"):
+        run.Config(tasks="path2d", training="--lr 0.001")
+    assert run.Config(tasks="path2d", training="--lr 0.001", out="elsewhere").training
+    with pytest.raises(ValueError, match="--json /: is a folder"):
+        run.Config(tasks="path2d", methods="bc", json="/")
+    assert run.Config(tasks="path2d").method_names == []
+    assert run.default_method(load_task("path2d").config()()) == "dagger_blend"
+    assert run.default_method(load_task("franka_pick").config()()) == "dagger_gated"
+    assert run.Config(tasks="path2d", methods="bc,dagger_gated,bc").method_names == ["bc", "dagger_gated"]

@@ -11,7 +11,7 @@ from tiny_run import tiny_config
 from common.collection import DistanceGate, NoGate, RollIn, Turn, action_distance
 from common.dagger import COLLECTION_SEED, collect, run_dagger
 from common.dataset import load_shard
-from common.run_files import RunFiles
+from common.run_files import RunFiles, differing_setting
 from path2d.dagger_path2d import Config
 from path2d.env import Path2DEnv
 from path2d.task import TASK
@@ -156,6 +156,10 @@ def test_the_franka_default_is_the_gated_expert_and_a_person_takes_the_place_of_
     for config in (FrankaConfig, Config):
         with pytest.raises(ValueError, match="--expert scripted is its own gate"):
             config(**person, gate_threshold=0.3)
+    # A run saved before the gate existed collected as the report's DAgger, not as today's default.
+    saved = {k: v for k, v in asdict(FrankaConfig(gate_threshold=0)).items() if k != "gate_threshold"}
+    assert differing_setting(saved, FrankaConfig()) == "gate_threshold"
+    assert differing_setting(saved, FrankaConfig(gate_threshold=0)) is None
 
 
 @pytest.mark.slow  # whole runs
