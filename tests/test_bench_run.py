@@ -83,12 +83,14 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(caps
         f"--work-dir {folder / 'work'} --jobs 2"
     )
     assert t["machine"]["cpu_count"] >= 1 and t["config"]["test_episodes"] == 6
+    assert t["default_method"] == "dagger_blend"
     assert set(t) == {
         "date",
         "command",
         "machine",
         "config",
         "training_config",
+        "default_method",
         "test_seeds",
         "methods",
         "dagger_vs_bc",
