@@ -3,12 +3,16 @@ import io
 import json
 import os
 
-import pytest
-from same_runs import EARLIER_FRANKA, QuickBench
-
 # Headless: pygame must never try to open a window or an audio device in the tests.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # A worker per core: with torch's default of a thread per core each, they would contend for the
+    # cores (the quick subset took 76 s so, 23 s with one thread each). Read by torch when it loads.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import pytest  # noqa: E402  (after the settings above: these load torch)
+from same_runs import EARLIER_FRANKA, QuickBench  # noqa: E402
 
 
 @pytest.fixture(scope="session")
