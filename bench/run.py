@@ -329,7 +329,6 @@ class TaskBench:
         self.base = base_config(task, cfg)
         self.kwargs = self.base.task_kwargs()
         self.device = resolve_device(cfg.device)
-        self.work_dir = Path(cfg.work_dir)
         self.default = default_method(self.base)
         self.runs = {method: [load(c) for c in configs] for method, configs in runs_plan.methods.items()}
         self.sweep_runs = {b: [load(c) for c in configs] for b, configs in runs_plan.sweep.items()}
@@ -379,7 +378,8 @@ class TaskBench:
         results = iter(played)
         expert = next(results)
         tests = {folder: next(results) for folder in self.tested}
-        states = expert_states(self.task.name, next(results), self.work_dir / self.task.name / "expert_states")
+        with tempfile.TemporaryDirectory(prefix="expert-states-") as folder:  # a dataset holds its samples in memory
+            states = expert_states(self.task.name, next(results), Path(folder))
         curve_rows = {
             (r.models_dir, i): curve_row(self.task, r, i, next(results), states, self.device) for r, i in self.on_curves
         }
