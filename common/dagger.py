@@ -35,7 +35,7 @@ from common.env_pool import EnvPool
 from common.human import PersonGate, ScriptedPerson, TeachingWindow, WindowError, display_problem, open_window
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 from common.plots import plot_learning_curve
-from common.process import keep_heap, release_memory, tune_thread
+from common.process import acting_threads, keep_heap, release_memory, tune_thread
 from common.rollout import Actor, policy_actor, resolve_device
 from common.run_files import (
     BEST_FILE,
@@ -286,7 +286,7 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                 torch.manual_seed(iteration_seed(cfg.seed, i))
                 generator = torch.Generator().manual_seed(iteration_seed(cfg.seed, i))
                 beta, seconds, cpu_start = schedule(i), {}, time.process_time()
-                with _phase(i, "collect", seconds):
+                with _phase(i, "collect", seconds), acting_threads():
                     collected = teacher.collect(i, policy_actor(policy, device), beta, rng)
                     stopped = collected.stopped
                     if not len(collected.images):  # a person quit before labelling anything in it

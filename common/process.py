@@ -6,9 +6,11 @@ project leaves the process as it was.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import functools
+from collections.abc import Iterator
 
 import torch
 
@@ -28,6 +30,22 @@ def tune_thread() -> None:
     """Flush denormal floats to zero in this thread: denormal activations early in training slow CPU
     kernels several-fold. Results depend on it, so every thread that trains or validates sets it."""
     torch.set_flush_denormal(True)
+
+
+@contextlib.contextmanager
+def acting_threads() -> Iterator[None]:
+    """Play episodes with one torch thread, restoring the thread count after.
+
+    One image per step is too little work to split among threads: with torch's default of a thread
+    per core, waking the pool at every step cost more than it saved (docs/RESULTS.md, "Acting with
+    one thread"). Training keeps the run's threads.
+    """
+    saved = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(saved)
 
 
 def keep_heap() -> None:

@@ -16,6 +16,7 @@ from common.cli import SEED_LIMIT, arg, check_choices, check_range, run_script
 from common.env_pool import EnvPool
 from common.fileio import atomic_write_bytes, check_writable
 from common.plots import plot_error_curves
+from common.process import acting_threads
 from common.rollout import Actor, evaluate, expert_actor, policy_actor, resolve_device, run_episode, summarize
 from common.task import Task
 
@@ -174,16 +175,17 @@ def play(
     seeds = range(cfg.seed, cfg.seed + cfg.episodes)
     record = bool(cfg.plot or cfg.video)
     breakdown = task.breakdown(env) if cfg.breakdown else None
-    if cfg.num_envs > 1:
-        with EnvPool(task, {**env_kwargs, "render_mode": render_mode}, cfg.num_envs) as pool:
-            episodes = pool.evaluate(act, seeds, record=record)
-    elif breakdown:
-        episodes = []
-        for seed in seeds:
-            episodes.append(run_episode(breakdown.env, task, act, seed, record, task.flags))
-            breakdown.record(episodes[-1])
-    else:
-        episodes = evaluate(env, task, act, seeds, record=record)
+    with acting_threads():
+        if cfg.num_envs > 1:
+            with EnvPool(task, {**env_kwargs, "render_mode": render_mode}, cfg.num_envs) as pool:
+                episodes = pool.evaluate(act, seeds, record=record)
+        elif breakdown:
+            episodes = []
+            for seed in seeds:
+                episodes.append(run_episode(breakdown.env, task, act, seed, record, task.flags))
+                breakdown.record(episodes[-1])
+        else:
+            episodes = evaluate(env, task, act, seeds, record=record)
     env.close()
     for ep in episodes:
         print(f"episode seed {ep.seed}: {ep.outcome}, {ep.length} steps, final error {ep.final_error:.3f}")

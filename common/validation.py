@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from common.env_pool import EnvPool
-from common.process import tune_thread
+from common.process import acting_threads, tune_thread
 from common.rollout import Actor, Episode, evaluate, policy_actor, summarize
 from common.task import Task
 
@@ -86,7 +86,8 @@ class Validator:
         state, optimizer_state = snapshot(policy, optimizer)
         validation: Future[tuple[dict[str, float], float]] = Future()
         play = functools.partial(evaluate, self.env, self.task, seeds=self.seeds)
-        validation.set_result(_validate(row["iteration"], play, policy, self.device))
+        with acting_threads():  # not in BackgroundValidator: its thread plays while another trains
+            validation.set_result(_validate(row["iteration"], play, policy, self.device))
         self.waiting.append(Trained(row, state, optimizer_state, shard_digest, validation))
 
     def ready(self, last: bool) -> Iterator[Trained]:

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -78,6 +79,24 @@ def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
     d = AggregatedDataset(data, "path2d", (1, 32, 32), 2)
     d.load()
     assert len(d) == 80
+
+
+def test_the_policy_acts_with_one_thread_and_trains_with_the_runs(tmp_path):
+    seen = set()
+
+    def make_policy(**kwargs):
+        policy = TASK.make_policy(**kwargs)
+        policy.register_forward_pre_hook(lambda _, x: seen.add((len(x[0]) == 1, torch.get_num_threads())))
+        return policy
+
+    saved = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        run_dagger(dataclasses.replace(TASK, make_policy=make_policy), tiny_config(tmp_path))
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(saved)
+    assert seen == {(True, 1), (False, 2)}  # acting on one image (collection, validation); training
 
 
 def test_existing_run_is_not_overwritten_silently(tmp_path):
