@@ -35,7 +35,7 @@ from common.env_pool import EnvPool
 from common.human import PersonGate, ScriptedPerson, TeachingWindow, WindowError, display_problem, open_window
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 from common.plots import plot_learning_curve
-from common.process import acting_threads, keep_heap, release_memory, tune_thread
+from common.process import acting_threads, keep_heap, release_memory, run_threads, tune_thread
 from common.rollout import Actor, policy_actor, resolve_device
 from common.run_files import (
     BEST_FILE,
@@ -271,6 +271,7 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
         # The env is built before any file is written, so that bad env settings leave nothing behind.
         env, teacher, files, done, validator, board = _open_run(task, cfg, kwargs, device, run)
         torch.manual_seed(cfg.seed)
+        run.enter_context(run_threads())
         tune_thread()
         keep_heap()
         schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)

@@ -10,6 +10,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import functools
+import os
 from collections.abc import Iterator
 
 import torch
@@ -30,6 +31,23 @@ def tune_thread() -> None:
     """Flush denormal floats to zero in this thread: denormal activations early in training slow CPU
     kernels several-fold. Results depend on it, so every thread that trains or validates sets it."""
     torch.set_flush_denormal(True)
+
+
+@contextlib.contextmanager
+def run_threads() -> Iterator[None]:
+    """Run with one torch thread unless OMP_NUM_THREADS asks for more, restoring the count after.
+
+    Minibatches of 32 small images are too little work to split among threads: the default runs
+    were faster with one thread than with torch's default of one per core (docs/RESULTS.md, "One
+    thread by default"), and the other cores are left to --num-envs' env processes.
+    """
+    saved = torch.get_num_threads()
+    if "OMP_NUM_THREADS" not in os.environ:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(saved)
 
 
 @contextlib.contextmanager

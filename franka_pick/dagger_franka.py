@@ -46,7 +46,12 @@ class Config(DaggerConfig):
     # 384), with the same labels and steps (docs/RESULTS.md, "Reaching every phase"). On path2d it
     # loses to blend, whose default stays. --gate-threshold 0 is the report's DAgger.
     gate_threshold: float = new_default(DaggerConfig, "gate_threshold", 0.5)
+    # 50 episodes picked worse iterations: on the default runs' own weights, 593/600 held-out
+    # successes against 599/600 (docs/RESULTS.md, "The Franka default in 8 minutes").
     val_episodes: int = new_default(DaggerConfig, "val_episodes", 100)
+    # Validation plays in env processes while the next iteration collects and trains with one thread:
+    # the same weights in less wall time (docs/RESULTS.md, "The Franka default in 8 minutes").
+    num_envs: int = new_default(DaggerConfig, "num_envs", 2)
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")
     variant: str = arg(

@@ -81,7 +81,8 @@ def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
     assert len(d) == 80
 
 
-def test_the_policy_acts_with_one_thread_and_trains_with_the_runs(tmp_path):
+def _thread_counts(tmp_path):
+    """(one image, torch threads) of every forward pass of a tiny run's policy."""
     seen = set()
 
     def make_policy(**kwargs):
@@ -93,10 +94,20 @@ def test_the_policy_acts_with_one_thread_and_trains_with_the_runs(tmp_path):
     torch.set_num_threads(2)
     try:
         run_dagger(dataclasses.replace(TASK, make_policy=make_policy), tiny_config(tmp_path))
-        assert torch.get_num_threads() == 2
+        assert torch.get_num_threads() == 2  # as it was
     finally:
         torch.set_num_threads(saved)
-    assert seen == {(True, 1), (False, 2)}  # acting on one image (collection, validation); training
+    return seen
+
+
+def test_the_policy_acts_with_one_thread_and_trains_with_omp_num_threads(tmp_path, monkeypatch):
+    monkeypatch.setenv("OMP_NUM_THREADS", "2")
+    assert _thread_counts(tmp_path) == {(True, 1), (False, 2)}  # acting on one image; training
+
+
+def test_without_omp_num_threads_a_run_trains_with_one_thread(tmp_path, monkeypatch):
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    assert _thread_counts(tmp_path) == {(True, 1), (False, 1)}
 
 
 def test_existing_run_is_not_overwritten_silently(tmp_path):
