@@ -271,7 +271,7 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
         # The env is built before any file is written, so that bad env settings leave nothing behind.
         env, teacher, files, done, validator, board = _open_run(task, cfg, kwargs, device, run)
         torch.manual_seed(cfg.seed)
-        run.enter_context(run_threads())
+        run.enter_context(run_threads(env_processes=cfg.num_envs > 1))
         tune_thread()
         keep_heap()
         schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)

@@ -34,15 +34,16 @@ def tune_thread() -> None:
 
 
 @contextlib.contextmanager
-def run_threads() -> Iterator[None]:
-    """Run with one torch thread unless OMP_NUM_THREADS asks for more, restoring the count after.
+def run_threads(env_processes: bool) -> Iterator[None]:
+    """Train with one torch thread while env processes play beside the run, unless OMP_NUM_THREADS
+    says otherwise; restore the thread count after.
 
-    Minibatches of 32 small images are too little work to split among threads: the default runs
-    were faster with one thread than with torch's default of one per core (docs/RESULTS.md, "One
-    thread by default"), and the other cores are left to --num-envs' env processes.
+    The env processes need the other cores: the default Franka run took 9 min 4 s with one training
+    thread and 11 min 24 s with torch's two and one env, where two threads beside the env processes
+    gained nothing (docs/RESULTS.md, "One thread beside env processes").
     """
     saved = torch.get_num_threads()
-    if "OMP_NUM_THREADS" not in os.environ:
+    if env_processes and "OMP_NUM_THREADS" not in os.environ:
         torch.set_num_threads(1)
     try:
         yield

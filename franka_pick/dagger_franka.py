@@ -50,7 +50,9 @@ class Config(DaggerConfig):
     # successes against 599/600 (docs/RESULTS.md, "The Franka default in 8 minutes").
     val_episodes: int = new_default(DaggerConfig, "val_episodes", 100)
     # Validation plays in env processes while the next iteration collects and trains with one thread:
-    # the same weights in less wall time (docs/RESULTS.md, "The Franka default in 8 minutes").
+    # the weights of one env, and the default run in 9 min 4 s instead of 11 min 24 s with torch's two
+    # threads and one env (docs/RESULTS.md, "The Franka default in 8 minutes"). Minibatches of 32 lost
+    # there (592/600 against 599/600), so they stay 64.
     num_envs: int = new_default(DaggerConfig, "num_envs", 2)
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")

@@ -81,8 +81,8 @@ def test_two_iteration_run_leaves_models_shards_and_metrics(tmp_path):
     assert len(d) == 80
 
 
-def _thread_counts(tmp_path):
-    """(one image, torch threads) of every forward pass of a tiny run's policy."""
+def _thread_counts(tmp_path, **settings):
+    """(one image, torch threads) of every forward pass of a tiny run's policy, in a process of 2 threads."""
     seen = set()
 
     def make_policy(**kwargs):
@@ -93,7 +93,7 @@ def _thread_counts(tmp_path):
     saved = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        run_dagger(dataclasses.replace(TASK, make_policy=make_policy), tiny_config(tmp_path))
+        run_dagger(dataclasses.replace(TASK, make_policy=make_policy), tiny_config(tmp_path, **settings))
         assert torch.get_num_threads() == 2  # as it was
     finally:
         torch.set_num_threads(saved)
@@ -105,9 +105,10 @@ def test_the_policy_acts_with_one_thread_and_trains_with_omp_num_threads(tmp_pat
     assert _thread_counts(tmp_path) == {(True, 1), (False, 2)}  # acting on one image; training
 
 
-def test_without_omp_num_threads_a_run_trains_with_one_thread(tmp_path, monkeypatch):
+def test_without_omp_num_threads_a_run_beside_env_processes_trains_with_one_thread(tmp_path, monkeypatch):
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
-    assert _thread_counts(tmp_path) == {(True, 1), (False, 1)}
+    assert _thread_counts(tmp_path / "one env") == {(True, 1), (False, 2)}
+    assert _thread_counts(tmp_path / "env processes", num_envs=2) == {(True, 1), (False, 1)}
 
 
 def test_existing_run_is_not_overwritten_silently(tmp_path):
