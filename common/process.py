@@ -33,8 +33,7 @@ def tune_thread() -> None:
     torch.set_flush_denormal(True)
 
 
-@contextlib.contextmanager
-def run_threads(env_processes: bool) -> Iterator[None]:
+def run_threads(env_processes: bool) -> contextlib.AbstractContextManager[None]:
     """Train with one torch thread while env processes play beside the run, unless OMP_NUM_THREADS
     says otherwise; restore the thread count after.
 
@@ -42,25 +41,24 @@ def run_threads(env_processes: bool) -> Iterator[None]:
     thread and 11 min 24 s with torch's two and one env, where two threads beside the env processes
     gained nothing (docs/RESULTS.md, "One thread beside env processes").
     """
-    saved = torch.get_num_threads()
-    if env_processes and "OMP_NUM_THREADS" not in os.environ:
-        torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(saved)
+    one = env_processes and "OMP_NUM_THREADS" not in os.environ
+    return _torch_threads(1 if one else torch.get_num_threads())
 
 
-@contextlib.contextmanager
-def acting_threads() -> Iterator[None]:
+def acting_threads() -> contextlib.AbstractContextManager[None]:
     """Play episodes with one torch thread, restoring the thread count after.
 
     One image per step is too little work to split among threads: with torch's default of a thread
     per core, waking the pool at every step cost more than it saved (docs/RESULTS.md, "Acting with
     one thread"). Training keeps the run's threads.
     """
+    return _torch_threads(1)
+
+
+@contextlib.contextmanager
+def _torch_threads(count: int) -> Iterator[None]:
     saved = torch.get_num_threads()
-    torch.set_num_threads(1)
+    torch.set_num_threads(count)
     try:
         yield
     finally:
