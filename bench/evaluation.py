@@ -16,7 +16,6 @@ import multiprocessing
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -27,6 +26,7 @@ import torch
 from bench.probes import Probe
 from common.checkpoint import load_policy
 from common.native_output import quiet_native_output
+from common.process import torch_threads
 from common.rollout import Episode, evaluate, expert_actor, policy_actor, resolve_device
 from common.task import load_task
 
@@ -91,17 +91,6 @@ def play(evaluation: Evaluation) -> Played:
     finally:
         env.close()
     return Played(episodes, probe.mse, np.array(probe.positions), probe.images, probe.labels)
-
-
-@contextmanager
-def torch_threads(threads: int) -> Iterator[None]:
-    """Run torch in this process with `threads` threads for a while."""
-    saved = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(saved)
 
 
 class WorkerDied(ChildProcessError):  # an OSError, so that the scripts end on it with one line

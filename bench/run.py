@@ -72,7 +72,7 @@ import torch
 from bench import figures
 from bench.cache import NOT_SETTINGS, Run, load, place, settings_key
 from bench.env_speed import OURS, STOCK, compare
-from bench.evaluation import Evaluation, Played, play_all, torch_threads
+from bench.evaluation import Evaluation, Played, play_all
 from bench.jobs import Job, Runner, TrainingError, changed_settings, train_all, train_locally, train_seeds, usable_cores
 from bench.probes import describe
 from bench.report import generated_parts, machine, read_results, summary, update_results, write_generated
@@ -82,6 +82,7 @@ from common.cli import arg, check_minimum, guarded, parse_config
 from common.dagger import DaggerConfig, check_test_episodes
 from common.dataset import AggregatedDataset, DatasetError
 from common.fileio import atomic_write_bytes, check_writable
+from common.process import torch_threads
 from common.rollout import resolve_device
 from common.task import ROOT, Task, load_task, task_names
 from common.train import mse

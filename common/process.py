@@ -42,7 +42,7 @@ def run_threads(env_processes: bool) -> contextlib.AbstractContextManager[None]:
     gained nothing (docs/RESULTS.md, "One thread beside env processes").
     """
     one = env_processes and "OMP_NUM_THREADS" not in os.environ
-    return _torch_threads(1 if one else torch.get_num_threads())
+    return torch_threads(1 if one else torch.get_num_threads())
 
 
 def acting_threads() -> contextlib.AbstractContextManager[None]:
@@ -52,11 +52,12 @@ def acting_threads() -> contextlib.AbstractContextManager[None]:
     per core, waking the pool at every step cost more than it saved (docs/RESULTS.md, "Acting with
     one thread"). Training keeps the run's threads.
     """
-    return _torch_threads(1)
+    return torch_threads(1)
 
 
 @contextlib.contextmanager
-def _torch_threads(count: int) -> Iterator[None]:
+def torch_threads(count: int) -> Iterator[None]:
+    """Run torch in this process with `count` threads for a while."""
     saved = torch.get_num_threads()
     torch.set_num_threads(count)
     try:
