@@ -110,10 +110,9 @@ def differing_setting(saved: dict[str, Any], cfg: Any) -> str | None:
     """The first setting of `cfg` that a saved run's config holds with another value, or None.
 
     A setting the saved config lacks, added since, is taken at the default it was added with
-    (added_default). The identity leaves
-    defaults out, so a run saved before a default changed has the identity of a run with the new
-    default: its config, which holds every setting, tells them apart. --demos counts by content,
-    in the identity, not by its path.
+    (added_default). The identity leaves defaults out, so a run saved before a default changed has
+    the identity of a run with the new default: its config, which holds every setting, tells them
+    apart. --demos counts by content, in the identity, not by its path.
     """
     for name, value in asdict(cfg).items():
         if name in RESUME_MAY_CHANGE + PATH_SETTINGS + ("demos",):
