@@ -16,7 +16,7 @@ from typing import Any
 
 from common.dagger import DaggerConfig, run_dagger
 from common.fileio import atomic_write_bytes
-from common.run_files import PATH_SETTINGS, RESUME_MAY_CHANGE, run_identity, same_run, saved_rows, saved_run
+from common.run_files import PATH_SETTINGS, RESUME_MAY_CHANGE, read_manifest, run_identity, same_run, saved_rows
 from common.task import Task
 
 # Config fields that neither the data nor the weights depend on, nor the run's length: results.json leaves them out.
@@ -73,7 +73,7 @@ def progress(cfg: DaggerConfig) -> tuple[bool, int]:
         (same settings, completed iterations): (False, 0) for an empty folder or another run's files.
     """
     try:
-        manifest = saved_run(Path(cfg.models_dir))
+        manifest = read_manifest(Path(cfg.models_dir))
     except ValueError as e:
         raise ValueError(f"{e}; delete its run folder to train it again") from None
     if manifest is None or not same_run(manifest, cfg):

@@ -83,11 +83,18 @@ def run_identity(cfg: Any) -> str:
     return hashlib.sha256(json.dumps(identifying_settings(cfg), sort_keys=True).encode()).hexdigest()
 
 
-def saved_run(models_dir: Path) -> dict[str, Any] | None:
-    """The manifest in `models_dir`, or None where there is none (or one of an older format).
+def read_manifest(models_dir: Path, task: str | None = None) -> dict[str, Any] | None:
+    """The manifest in `models_dir`, once its structure is shown to be the one this code writes.
+
+    Args:
+        models_dir: the run's models folder.
+        task: when given, the task the run must be of.
+
+    Returns:
+        The manifest; None where there is none, or one of another format.
 
     Raises:
-        ValueError: naming the file, when it is not a manifest.
+        ResumeError: naming the file, when it is not JSON, or not a manifest (of `task`) of any format.
     """
     path = models_dir / MANIFEST_FILE
     try:
@@ -95,15 +102,29 @@ def saved_run(models_dir: Path) -> dict[str, Any] | None:
     except (FileNotFoundError, NotADirectoryError):  # no run there; one that starts will say why it cannot
         return None
     except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise ValueError(f"{path}: unreadable run manifest ({type(e).__name__})") from None
-    if not (
-        isinstance(manifest, dict)
+        raise ResumeError(f"{path}: unreadable run manifest ({type(e).__name__})") from None
+    malformed = ResumeError(f"{path}: malformed run manifest (wrong task, types or keys)")
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("format"), str):
+        raise malformed
+    if manifest["format"] != MANIFEST_FORMAT:
+        return None
+    done, best, files = manifest.get("completed_iterations"), manifest.get("best_iteration"), manifest.get("files")
+    well_formed = (
+        isinstance(manifest.get("task"), str)
+        and task in (None, manifest["task"])
         and isinstance(manifest.get("config"), dict)
         and isinstance(manifest.get("run_id"), str)
-        and isinstance(manifest.get("completed_iterations"), int)
-    ):
-        raise ValueError(f"{path}: malformed run manifest")
-    return manifest if manifest.get("format") == MANIFEST_FORMAT else None
+        and isinstance(done, int)
+        and isinstance(best, int)
+        and 0 <= best <= done
+        and isinstance(files, dict)
+        and sorted(files, key=int) == [str(i) for i in range(1, done + 1)]
+        and all(isinstance(f, dict) and all(isinstance(v, str) for v in f.values()) for f in files.values())
+        and isinstance(manifest.get("optimizer"), str)
+    )
+    if not well_formed:
+        raise malformed
+    return manifest
 
 
 def differing_setting(saved: dict[str, Any], cfg: Any) -> str | None:
@@ -148,16 +169,15 @@ def resume_reads(models_dir: Path, data_dir: Path) -> list[Path]:
     None where there is no manifest; else the manifest and, once an iteration is complete, the
     metrics, the optimizer state, the last and the best model and every dataset shard.
     """
-    path = models_dir / MANIFEST_FILE
-    if not path.exists():
+    manifest = read_manifest(models_dir)
+    if manifest is None:
         return []
-    manifest = json.loads(path.read_text())
     done, best = manifest["completed_iterations"], manifest["best_iteration"]
-    if not done:
-        return [path]
-    models = [METRICS_FILE, OPTIMIZER_FILE, f"model_{done}.pth", f"model_{best}.pth"]
+    names = [MANIFEST_FILE]
+    if done:
+        names += [METRICS_FILE, OPTIMIZER_FILE, f"model_{done}.pth", f"model_{best}.pth"]
     shards = [shard_path(data_dir, i) for i in range(1, done + 1)]
-    return list(dict.fromkeys([path, *(models_dir / name for name in models), *shards]))
+    return list(dict.fromkeys([*(models_dir / name for name in names), *shards]))
 
 
 def _metrics_line(row: dict[str, Any]) -> str:
@@ -251,30 +271,12 @@ class RunFiles:
 
     def _read_manifest(self) -> dict[str, Any]:
         """The saved manifest, once its structure is shown to be the one this code writes."""
-        path = self.models_dir / MANIFEST_FILE
-        try:
-            manifest = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise ResumeError(f"{path}: no run to resume (start one without --resume)") from None
-        except (OSError, UnicodeDecodeError, ValueError) as e:
-            raise ResumeError(f"{path}: unreadable run manifest ({type(e).__name__})") from None
-        if not isinstance(manifest, dict) or manifest.get("format") != MANIFEST_FORMAT:
-            raise ResumeError(f"{path}: not a run manifest of this version (format {MANIFEST_FORMAT} expected)")
-        done, best, files = manifest.get("completed_iterations"), manifest.get("best_iteration"), manifest.get("files")
-        well_formed = (
-            manifest.get("task") == self.task
-            and isinstance(manifest.get("config"), dict)
-            and isinstance(manifest.get("run_id"), str)
-            and isinstance(done, int)
-            and isinstance(best, int)
-            and 0 <= best <= done
-            and isinstance(files, dict)
-            and sorted(files, key=int) == [str(i) for i in range(1, done + 1)]
-            and all(isinstance(f, dict) and all(isinstance(v, str) for v in f.values()) for f in files.values())
-            and isinstance(manifest.get("optimizer"), str)
-        )
-        if not well_formed:
-            raise ResumeError(f"{path}: malformed run manifest (wrong task, types or keys)")
+        manifest = read_manifest(self.models_dir, self.task)
+        if manifest is None:
+            path = self.models_dir / MANIFEST_FILE
+            if path.exists():
+                raise ResumeError(f"{path}: not a run manifest of this version (format {MANIFEST_FORMAT} expected)")
+            raise ResumeError(f"{path}: no run to resume (start one without --resume)")
         return manifest
 
     def _check_resumable(self) -> int:

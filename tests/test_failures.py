@@ -244,7 +244,8 @@ def test_a_non_finite_loss_stops_the_run_and_saves_nothing(tmp_path, monkeypatch
 @pytest.mark.parametrize(
     ("manifest", "message"),
     [
-        ("[1, 2]", "not a run manifest of this version"),
+        ("[1, 2]", "malformed run manifest"),
+        ('{"format": "dagger-run/2", "config": {}}', "not a run manifest of this version"),
         ('{"format": "dagger-run/3", "task": "path2d", "completed_iterations": "one"}', "malformed run manifest"),
     ],
 )
