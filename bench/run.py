@@ -103,7 +103,6 @@ METHODS = {  # name -> what it changes in the task's default training config
 # What the methods, the beta sweep and the cost comparison set: --training leaves them alone.
 VARIED = {k for changes in METHODS.values() for k in changes} | {"beta_schedule", "beta_base", "retrain_epochs"}
 CURVE_METHODS = ("bc", "dagger_blend", "dagger_gated")
-SWEEP_BASES = (0.0, 0.3, 0.5, 0.7, 0.9)
 # Training settings of --quick: enough to run every step of the pipeline, not to learn anything.
 QUICK_TRAINING = {
     "iterations": 2,
@@ -117,6 +116,7 @@ QUICK_BENCH = {
     "test_episodes": 6,
     "train_seeds": 2,
     "sweep_seeds": 1,
+    "sweep_bases": "0,0.9",
     "curve_every": 1,
     "curve_episodes": 3,
     "retrain_epochs": 2,
@@ -135,6 +135,7 @@ class Config:
     test_episodes: int = arg(200, "held-out test episodes per policy, seeds 0..N-1")
     train_seeds: int = arg(3, "training seeds 0..S-1 per method")
     sweep_seeds: int = arg(1, "training seeds per b of the beta sweep")
+    sweep_bases: str = arg("0,0.3,0.5,0.7,0.9", "the b of the beta sweep, comma-separated, each in [0, 1]")
     curve_every: int = arg(3, "score every k-th iteration's model (and the last) for the curves")
     curve_episodes: int = arg(50, "test episodes per model on the curves, seeds 0..N-1")
     retrain_epochs: int = arg(20, "epochs per iteration of the retrain-from-scratch run of the cost comparison")
@@ -211,6 +212,12 @@ class Config:
         if not self.ray:
             self.jobs = self.jobs or self.evaluation_processes
         check_test_episodes(self.test_episodes, self.curve_episodes)
+        try:
+            bases = self.sweep_base_values
+        except ValueError:
+            bases = []
+        if not bases or not all(0 <= b <= 1 for b in bases):
+            raise ValueError(f"--sweep-bases must be numbers in [0, 1], comma-separated, got {self.sweep_bases!r}")
         unknown = sorted(set(self.method_names) - set(METHODS))
         if unknown:
             raise ValueError(f"--methods must name some of {', '.join(METHODS)}, got {self.methods!r}")
@@ -226,6 +233,11 @@ class Config:
     def comparing(self) -> bool:
         """Whether the call compares some runs (--methods, --compare) rather than running the whole benchmark."""
         return bool(self.methods or self.compare)
+
+    @property
+    def sweep_base_values(self) -> list[float]:
+        """The b of the beta sweep, in order, each once."""
+        return list(dict.fromkeys(float(b) for b in self.sweep_bases.split(",") if b.strip()))
 
     @property
     def method_names(self) -> list[str]:
@@ -267,7 +279,7 @@ class RunPlan(NamedTuple):
 
     Attributes:
         methods: per method of METHODS, one run per training seed.
-        sweep: per b of SWEEP_BASES, one run per sweep seed.
+        sweep: per b of --sweep-bases, one run per sweep seed.
         retrain: the default run, retrained from scratch every iteration.
     """
 
@@ -294,7 +306,8 @@ def plan(task: Task, cfg: Config) -> RunPlan:
     return RunPlan(
         methods={method: [run(s, **changes) for s in range(cfg.train_seeds)] for method, changes in METHODS.items()},
         sweep={
-            b: [run(s, beta_schedule="exponential", beta_base=b) for s in range(cfg.sweep_seeds)] for b in SWEEP_BASES
+            b: [run(s, beta_schedule="exponential", beta_base=b) for s in range(cfg.sweep_seeds)]
+            for b in cfg.sweep_base_values
         },
         retrain=run(0, retrain_epochs=cfg.retrain_epochs),
     )

@@ -120,7 +120,7 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(caps
         for r in rows:
             _check_rate(r)
             assert r["mse_expert_states"] > 0 and r["mse_own_states"] > 0
-    assert [s["beta_base"] for s in t["beta_sweep"]] == list(run.SWEEP_BASES)
+    assert [s["beta_base"] for s in t["beta_sweep"]] == [0.0, 0.9]
     costs = t["costs"]
     assert [r["dataset_samples"] for r in costs["train_seconds_retrain"]] == [30, 60]
     assert 0 < costs["bytes_per_sample"] < costs["report_bytes_per_sample"] == 2 * 32 * 32 * 3
@@ -131,8 +131,8 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(caps
     printed = quick_bench.printed
     assert "dagger_blend - bc" in printed and "expert         6/6" in printed
     assert "franka_pick" not in printed  # the summary shows only the tasks this call measured
-    # 4 methods x 2 seeds, the sweep's other 4 b (b = 0.9 is DAgger blend's seed 0), the retrain run.
-    assert printed.count(": training ") == 13
+    # 4 methods x 2 seeds, the sweep's b = 0 (its b = 0.9 is DAgger blend's seed 0), the retrain run.
+    assert printed.count(": training ") == 10
 
     # A second run trains nothing and, evaluating the same weights on the same seeds, finds the same numbers.
     weights = {p: p.stat().st_mtime_ns for p in (folder / "work").rglob("*.pth")}
