@@ -1,21 +1,15 @@
 """Bad input through the real entry points: one line on stderr, exit code 2, nothing changed."""
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from entry import run_main
 
 from common.dataset import DatasetError, load_shard
 
-pytestmark = pytest.mark.slow  # runs the entry points in subprocesses
+pytestmark = pytest.mark.slow  # trains
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _run(*args, cwd=ROOT):
-    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
-    return subprocess.run([sys.executable, "-m", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120)
 
 
 @pytest.mark.parametrize(
@@ -29,24 +23,24 @@ def _run(*args, cwd=ROOT):
     ],
 )
 def test_bad_training_flags(tmp_path, args, message):
-    out = _run("path2d.dagger_path2d", "--models-dir", str(tmp_path / "m"), "--data-dir", str(tmp_path / "d"), *args)
+    out = run_main("path2d.dagger_path2d", "--models-dir", tmp_path / "m", "--data-dir", tmp_path / "d", *args)
     assert out.returncode == 2
     assert out.stderr.count("\n") == 1 and message in out.stderr and "Traceback" not in out.stderr
     assert not (tmp_path / "m").exists() and not (tmp_path / "d").exists()
 
 
 def test_missing_and_corrupt_checkpoints(tmp_path):
-    out = _run("path2d.replay", str(tmp_path / "nope.pth"))
+    out = run_main("path2d.replay", str(tmp_path / "nope.pth"))
     assert out.returncode == 2 and "nope.pth: no such checkpoint file" in out.stderr
     junk = tmp_path / "junk.pth"
     junk.write_bytes(os.urandom(2048))
-    out = _run("path2d.replay", str(junk), "--episodes", "1")
+    out = run_main("path2d.replay", str(junk), "--episodes", "1")
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "junk.pth: not a readable checkpoint" in out.stderr
     assert "Traceback" not in out.stderr
 
 
 def test_help_shows_every_flag_with_its_default():
-    out = _run("path2d.dagger_path2d", "--help")
+    out = run_main("path2d.dagger_path2d", "--help")
     assert out.returncode == 0
     for flag in (
         "--iterations",
@@ -79,17 +73,17 @@ def test_checkpoints_of_another_task_truncated_or_mismatched(tmp_path):
     ckpt = torch.load(pretrained, weights_only=True)
     other = tmp_path / "franka.pth"
     save_checkpoint(other, **{k: v for k, v in ckpt.items() if k != "format"} | {"task": "franka_pick"})
-    _one_line_error(_run("path2d.replay", str(other)), "franka.pth", "task 'franka_pick', expected 'path2d'")
+    _one_line_error(run_main("path2d.replay", str(other)), "franka.pth", "task 'franka_pick', expected 'path2d'")
     cut = tmp_path / "cut.pth"
     cut.write_bytes(pretrained.read_bytes()[:50_000])
-    _one_line_error(_run("path2d.replay", str(cut)), "cut.pth: not a readable checkpoint")
+    _one_line_error(run_main("path2d.replay", str(cut)), "cut.pth: not a readable checkpoint")
     wrong = tmp_path / "wrong_size.pth"
     save_checkpoint(wrong, **{k: v for k, v in ckpt.items() if k != "format"} | {"policy": {"image_size": 32}})
-    _one_line_error(_run("path2d.replay", str(wrong)), "wrong_size.pth: weights do not fit")
+    _one_line_error(run_main("path2d.replay", str(wrong)), "wrong_size.pth: weights do not fit")
 
 
 def _tiny_run(tmp_path, *extra):
-    return _run(
+    return run_main(
         "path2d.dagger_path2d",
         "--iterations",
         "1",

@@ -1,5 +1,6 @@
 """What users get wrong, through the real entry points: one line, exit code 2, no earlier file changed, and the
-corrected command or --resume then works."""
+corrected command or --resume then works. The scripts' main() runs in this process (tests/entry.py) but where
+the process itself is tested: its environment, its log, a second process, a signal."""
 
 import json
 import os
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from entry import run_main
 from tiny_run import TINY_FLAGS
 
 from common.checkpoint import load_checkpoint, save_checkpoint
@@ -27,7 +29,8 @@ def _env(**extra):
     return {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy", "OMP_NUM_THREADS": "1", **extra}
 
 
-def _run(module, *args, env=None):
+def _in_a_process(module, *args, env=None):
+    """The entry point in a process of its own, for what depends on the process: its environment, its log."""
     return subprocess.run(
         [sys.executable, "-m", module, *map(str, args)],
         cwd=ROOT,
@@ -38,9 +41,12 @@ def _run(module, *args, env=None):
     )
 
 
+def _train_args(run_dir, *args, iterations=2):
+    return ["--iterations", iterations, *TINY, "--models-dir", run_dir / "m", "--data-dir", run_dir / "d", *args]
+
+
 def _train(run_dir, *args, iterations=2):
-    dirs = ["--models-dir", run_dir / "m", "--data-dir", run_dir / "d"]
-    return _run("path2d.dagger_path2d", "--iterations", iterations, *TINY, *dirs, *args)
+    return run_main("path2d.dagger_path2d", *_train_args(run_dir, *args, iterations=iterations))
 
 
 def _refused(out, message):
@@ -127,7 +133,7 @@ def test_a_moved_run_folder_resumes_where_it_now_is(finished, tmp_path):
     assert all(torch.equal(reference[k], resumed[k]) for k in reference)
     # A relative path to the same folder is the same run.
     relative = os.path.relpath(moved, ROOT)
-    out = _run(
+    out = run_main(
         "path2d.dagger_path2d",
         "--iterations",
         2,
@@ -262,13 +268,13 @@ def test_checkpoints_with_nan_weights_or_env_settings_that_do_not_fit_are_refuse
         "state_dict": {k: v * float("nan") if v.is_floating_point() else v for k, v in ckpt["state_dict"].items()},
     }
     save_checkpoint(tmp_path / "nan.pth", **{k: v for k, v in nan.items() if k != "format"})
-    _refused(_run("path2d.replay", tmp_path / "nan.pth", "--episodes", 1), "nan.pth: weights that are not finite")
+    _refused(run_main("path2d.replay", tmp_path / "nan.pth", "--episodes", 1), "nan.pth: weights that are not finite")
     wrong = {**ckpt, "env": {**ckpt["env"], "image_size": 64}}
     save_checkpoint(tmp_path / "wrong.pth", **{k: v for k, v in wrong.items() if k != "format"})
-    _refused(_run("path2d.replay", tmp_path / "wrong.pth", "--episodes", 1), "which its weights do not take")
+    _refused(run_main("path2d.replay", tmp_path / "wrong.pth", "--episodes", 1), "which its weights do not take")
     alien = {**ckpt, "env": {**ckpt["env"], "gravity": 9.8}}
     save_checkpoint(tmp_path / "alien.pth", **{k: v for k, v in alien.items() if k != "format"})
-    _refused(_run("path2d.replay", tmp_path / "alien.pth", "--episodes", 1), "do not fit path2d's env")
+    _refused(run_main("path2d.replay", tmp_path / "alien.pth", "--episodes", 1), "do not fit path2d's env")
 
 
 # -- 5. One run per folder at a time -------------------------------------------------------------
@@ -310,21 +316,22 @@ def test_a_second_process_on_a_live_run_is_refused_and_the_first_finishes(tmp_pa
 
 def test_bad_output_paths_fail_before_the_first_episode(tmp_path):
     (tmp_path / "file").write_text("")
-    out = _run("path2d.demo_expert", "--episodes", 2, "--json", tmp_path / "r.json", "--video", tmp_path / "file/v.gif")
+    video = tmp_path / "file/v.gif"
+    out = run_main("path2d.demo_expert", "--episodes", 2, "--json", tmp_path / "r.json", "--video", video)
     _refused(out, "--video")
     assert "episode seed" not in out.stdout and not (tmp_path / "r.json").exists()
 
 
 def test_human_render_without_a_reachable_display_fails_at_once(tmp_path):
     start = time.monotonic()
-    out = _run("franka_pick.demo_expert", "--render", "human", "--episodes", 1, env=_env(DISPLAY=":97"))
+    out = _in_a_process("franka_pick.demo_expert", "--render", "human", "--episodes", 1, env=_env(DISPLAY=":97"))
     _refused(out, "cannot be reached")
     assert time.monotonic() - start < 30
-    _refused(_run("path2d.demo_expert", "--render", "human", "--video", tmp_path / "v.gif"), "choose one")
+    _refused(run_main("path2d.demo_expert", "--render", "human", "--video", tmp_path / "v.gif"), "choose one")
 
 
 def test_demos_do_not_offer_a_device():
-    out = _run("path2d.demo_expert", "--help")
+    out = run_main("path2d.demo_expert", "--help")
     assert out.returncode == 0 and "--device" not in out.stdout
 
 
@@ -364,7 +371,7 @@ def test_sigterm_and_sighup_stop_the_run_with_one_line(tmp_path, signum):
 
 
 def test_verbose_shows_only_this_projects_log(tmp_path):
-    out = _train(tmp_path, "--verbose", iterations=1)
+    out = _in_a_process("path2d.dagger_path2d", *_train_args(tmp_path, "--verbose", iterations=1))
     assert out.returncode == 0
     assert "iteration 1: collect" in out.stderr
     assert "matplotlib" not in out.stderr and "PIL" not in out.stderr
@@ -375,5 +382,5 @@ def test_json_onto_a_symlink_writes_where_it_points(tmp_path):
     target.write_text("{}")
     link = tmp_path / "link.json"
     link.symlink_to(target)
-    assert _run("path2d.demo_expert", "--episodes", 1, "--json", link).returncode == 0
+    assert run_main("path2d.demo_expert", "--episodes", 1, "--json", link).returncode == 0
     assert link.is_symlink() and json.loads(target.read_text())["episodes"] == 1

@@ -1,20 +1,17 @@
 """The placed success criterion: the cube put down on the goal and let go, not merely brought near it."""
 
 import json
-import subprocess
-import sys
 from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
+from entry import run_main
 
 from common.rollout import Episode, expert_actor, run_episode
 from franka_pick.env import MAX_EE_STEP, MAX_STEPS, OBJECT_SIZE, PLACED_MIN_FINGERS, PLACED_STEPS, FrankaPickEnv
 from franka_pick.expert import FSMExpert
 from franka_pick.task import TASK, LetGo, Watch, failure, outcome
 
-ROOT = Path(__file__).resolve().parents[1]
 SEED = 0
 
 
@@ -150,11 +147,10 @@ def test_sort_failures_at_the_other_shapes_goal_are_wrong_goals_held_or_not():
     assert [outcome(k) for k in kinds] == ["right goal", "wrong goal", "drop", "drop", "timeout", "timeout"]
 
 
-@pytest.mark.slow  # runs the entry point in subprocesses
+@pytest.mark.slow  # plays episodes through the entry point
 def test_demo_breakdown_counts_the_experts_placements_and_sorts_noisy_failures(tmp_path):
     def demo(*flags):
-        command = [sys.executable, "-m", "franka_pick.demo_expert", "--success", "placed", "--breakdown", *flags]
-        out = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=120)
+        out = run_main("franka_pick.demo_expert", "--success", "placed", "--breakdown", *flags)
         assert out.returncode == 0, out.stderr
         return out.stdout
 

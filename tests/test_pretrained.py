@@ -1,12 +1,11 @@
 """The committed policies really do their tasks from pixels, replayed through the scripts users run."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from entry import run_main
 
 from common.checkpoint import load_policy
 from common.model import FieldPolicy
@@ -14,7 +13,7 @@ from common.rollout import evaluate, policy_actor
 from franka_pick.task import TASK as FRANKA
 from path2d.task import TASK as PATH2D
 
-pytestmark = pytest.mark.slow  # runs the entry points in subprocesses
+pytestmark = pytest.mark.slow  # plays many episodes
 ROOT = Path(__file__).resolve().parents[1]
 # (task, checkpoint, episodes, least successes): seeds 0..episodes-1, held out from training.
 COMMITTED = [
@@ -53,27 +52,19 @@ def test_sort_policy_is_stored_with_the_sort_task():
 
 @pytest.mark.parametrize("task", ["path2d", "franka_pick"])
 def test_replay_script_writes_the_documented_json_plot_and_video(tmp_path, task):
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            f"{task}.replay",
-            f"models/{task}/pretrained.pth",
-            "--episodes",
-            "3",
-            "--seed",
-            "5",
-            "--json",
-            str(tmp_path / "r.json"),
-            "--plot",
-            str(tmp_path / "e.png"),
-            "--video",
-            str(tmp_path / "v.gif"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
+    out = run_main(
+        f"{task}.replay",
+        f"models/{task}/pretrained.pth",
+        "--episodes",
+        3,
+        "--seed",
+        5,
+        "--json",
+        tmp_path / "r.json",
+        "--plot",
+        tmp_path / "e.png",
+        "--video",
+        tmp_path / "v.gif",
     )
     assert out.returncode == 0, out.stderr
     result = json.loads((tmp_path / "r.json").read_text())
@@ -88,33 +79,20 @@ def test_replay_script_writes_the_documented_json_plot_and_video(tmp_path, task)
 def test_replay_evaluates_a_checkpoint_on_another_kind_of_world(tmp_path):
     results = {}
     for layout in ("fixed", "random"):
-        out = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "path2d.replay",
-                "models/path2d/pretrained.pth",
-                "--layout-mode",
-                layout,
-                "--episodes",
-                "3",
-                "--json",
-                str(tmp_path / f"{layout}.json"),
-            ],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=120,
+        json_path = tmp_path / f"{layout}.json"
+        out = run_main(
+            "path2d.replay",
+            "models/path2d/pretrained.pth",
+            "--layout-mode",
+            layout,
+            "--episodes",
+            3,
+            "--json",
+            json_path,
         )
         assert out.returncode == 0, out.stderr
         results[layout] = json.loads((tmp_path / f"{layout}.json").read_text())
-    fixed = subprocess.run(
-        [sys.executable, "-m", "path2d.replay", "models/path2d/pretrained.pth", "--episodes", "3"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    fixed = run_main("path2d.replay", "models/path2d/pretrained.pth", "--episodes", 3)
     assert f"{results['fixed']['successes']}/3 successes" in fixed.stdout  # the checkpoint's own world
     assert results["fixed"]["final_errors"] != results["random"]["final_errors"]
 

@@ -9,6 +9,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import pytest
+from entry import run_main
 from tiny_run import TINY_FLAGS
 
 from bench.cache import settings_key
@@ -17,42 +18,29 @@ from common.dataset import load_shard
 from common.run_files import differing_setting, identifying_settings, run_identity
 from path2d.dagger_path2d import Config as Path2DConfig
 
-pytestmark = pytest.mark.slow  # runs the entry points in subprocesses
+pytestmark = pytest.mark.slow  # trains, and kills runs in processes of their own
 ROOT = Path(__file__).resolve().parents[1]
 ITERATIONS = 4
 FLAGS = ["--iterations", str(ITERATIONS), "--train-steps", "30", *TINY_FLAGS]
 
 
-def _command(run_dir, *extra):
-    return [
-        sys.executable,
-        "-m",
-        "path2d.dagger_path2d",
-        *FLAGS,
-        "--models-dir",
-        str(run_dir / "models"),
-        "--data-dir",
-        str(run_dir / "data"),
-        *extra,
-    ]
-
-
-def _env():
-    return {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
+def _args(run_dir, *extra):
+    return [*FLAGS, "--models-dir", str(run_dir / "models"), "--data-dir", str(run_dir / "data"), *extra]
 
 
 def _run_to_end(run_dir, *extra):
-    out = subprocess.run(_command(run_dir, *extra), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
+    """The whole run, or the rest of it, through the script's main() in this process (tests/entry.py)."""
+    out = run_main("path2d.dagger_path2d", *_args(run_dir, *extra))
     assert out.returncode == 0, out.stderr
     return out
 
 
 def _kill_at(run_dir, marker, *extra):
-    """Start a run and SIGKILL it as soon as it logs `marker`."""
+    """Start a run in a process of its own and SIGKILL it as soon as it logs `marker`."""
     proc = subprocess.Popen(
-        _command(run_dir, "--verbose", *extra),
+        [sys.executable, "-m", "path2d.dagger_path2d", *_args(run_dir, "--verbose", *extra)],
         cwd=ROOT,
-        env=_env(),
+        env={**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"},
         stderr=subprocess.PIPE,
         stdout=subprocess.DEVNULL,
         text=True,
@@ -134,21 +122,14 @@ def _assert_same_run(run_dir, reference_dir):
 
 
 def test_resume_with_contradicting_settings_names_the_field(tmp_path, uninterrupted):
-    out = subprocess.run(
-        _command(uninterrupted, "--resume", "--lr", "0.01"),
-        cwd=ROOT,
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    out = run_main("path2d.dagger_path2d", *_args(uninterrupted, "--resume", "--lr", "0.01"))
     assert out.returncode == 2 and out.stderr.count("\n") == 1
     assert "--lr is 0.01 but the saved run used 0.0001" in out.stderr
 
 
 def test_starting_over_an_existing_run_is_refused_naming_resume_and_overwrite(uninterrupted):
     before = (uninterrupted / "data" / "iter_001.pkl").read_bytes()
-    out = subprocess.run(_command(uninterrupted), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
+    out = run_main("path2d.dagger_path2d", *_args(uninterrupted))
     assert out.returncode == 2 and "--resume" in out.stderr and "--overwrite" in out.stderr
     assert (uninterrupted / "data" / "iter_001.pkl").read_bytes() == before
 
