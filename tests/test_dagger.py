@@ -105,6 +105,7 @@ def test_the_policy_acts_with_one_thread_and_trains_with_omp_num_threads(tmp_pat
     assert _thread_counts(tmp_path) == {(True, 1), (False, 2)}  # acting on one image; training
 
 
+@pytest.mark.slow  # starts env processes
 def test_without_omp_num_threads_a_run_beside_env_processes_trains_with_one_thread(tmp_path, monkeypatch):
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     assert _thread_counts(tmp_path / "one env") == {(True, 1), (False, 2)}

@@ -48,7 +48,13 @@ def test_stored_camera_image_and_label_come_from_the_same_state():
 
 @pytest.mark.parametrize(
     ("variant", "goal_mode", "success"),
-    [("pick", "fixed", "near"), ("sort", "fixed", "near"), ("pick", "random", "near"), ("pick", "fixed", "placed")],
+    [
+        ("pick", "fixed", "near"),  # the default: the quick subset's Franka run
+        *(
+            pytest.param(*world, marks=pytest.mark.slow)
+            for world in [("sort", "fixed", "near"), ("pick", "random", "near"), ("pick", "fixed", "placed")]
+        ),
+    ],
 )
 def test_two_iteration_franka_run_leaves_models_shards_and_metrics(tmp_path, variant, goal_mode, success):
     cfg = Config(
