@@ -266,7 +266,7 @@ def default_method(base: DaggerConfig) -> str:
 def base_config(task: Task, cfg: Config) -> DaggerConfig:
     """The task's default training config (shrunk with --quick, --training on top) that every run of the call varies."""
     # A run is one process on its cores, as --jobs counts them: its validation plays in it.
-    base = replace(task.config()(), device=cfg.device, num_envs=1, **(QUICK_TRAINING if cfg.quick else {}))
+    base = replace(task.config()(), device=cfg.device, num_envs=0, **(QUICK_TRAINING if cfg.quick else {}))
     changes = changed_settings(base, cfg.training, "--training", PROG, "--train-seeds")
     varied = sorted(set(changes) & VARIED)
     if varied:

@@ -98,9 +98,10 @@ class DaggerConfig(CollectionSettings):
         "also log every iteration's metrics to TensorBoard in DIR, one sub-folder per run (metrics.jsonl stays)",
     )
     num_envs: int = arg(
-        1,
-        "play the validation episodes in this many env processes, while the next iteration collects and trains "
-        "(about the free cores; see common/env_pool.py)",
+        0,
+        "play the validation episodes in this many env processes while the next iteration collects and trains, "
+        "with one torch thread unless OMP_NUM_THREADS says otherwise; 0: in the run's env, before the next "
+        "iteration (see common/env_pool.py)",
     )
     overwrite: bool = arg(False, "delete an existing run in models-dir and data-dir first")
     resume: bool = arg(False, "continue the run in models-dir and data-dir from its last complete iteration")
@@ -111,7 +112,7 @@ class DaggerConfig(CollectionSettings):
         check_choices(self)
         self.check_collection()
         check_range(self, 1, 100_000, "iterations", "steps_per_iter", "val_episodes")
-        check_range(self, 1, 64, "num_envs")
+        check_range(self, 0, 64, "num_envs")
         check_range(self, 1, 4096, "batch_size")
         check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
         check_range(self, 0, 8, "augment_shift")
@@ -271,7 +272,7 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
         # The env is built before any file is written, so that bad env settings leave nothing behind.
         env, teacher, files, done, validator, board = _open_run(task, cfg, kwargs, device, run)
         torch.manual_seed(cfg.seed)
-        run.enter_context(run_threads(env_processes=cfg.num_envs > 1))
+        run.enter_context(run_threads(env_processes=cfg.num_envs > 0))
         tune_thread()
         keep_heap()
         schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
@@ -440,7 +441,7 @@ def _open_run(
     if done and cfg.expert != "privileged":
         tqdm.write("its labels came from a person: the iterations to come depend on them, not on --seed alone")
     seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
-    if cfg.num_envs > 1:
+    if cfg.num_envs > 0:
         pool = EnvPool(task, kwargs.env, cfg.num_envs)
         run.callback(pool.close)
         validator: Validator = BackgroundValidator(pool, seeds, device)

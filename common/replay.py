@@ -32,7 +32,7 @@ class EpisodesConfig:
     render: str = arg("none", "human: show a window (needs a display)", choices=("none", "human"))
     json: str = arg("", "write the results to this JSON file")
     num_envs: int = arg(
-        1, "play the episodes in this many env processes (about the free cores; see common/env_pool.py)"
+        0, "play the episodes in this many env processes (about the free cores; see common/env_pool.py); 0: here"
     )
     breakdown: bool = arg(False, "sort the failed episodes by what went wrong, for a task that knows how")
     action_noise: float = arg(
@@ -44,16 +44,16 @@ class EpisodesConfig:
     def __post_init__(self) -> None:
         check_range(self, 1, 1_000_000, "episodes")
         check_range(self, 0, 1, "action_noise")
-        check_range(self, 1, 64, "num_envs")
+        check_range(self, 0, 64, "num_envs")
         check_range(self, 0, SEED_LIMIT - self.episodes, "seed")
         check_choices(self)
         if self.video and self.render == "human":
             raise ValueError("--video records offscreen frames and --render human shows a window: choose one")
-        if self.num_envs > 1 and self.render == "human":
-            raise ValueError("--render human shows one window: use it with --num-envs 1")
-        if self.num_envs > 1 and (self.breakdown or self.action_noise):
+        if self.num_envs > 0 and self.render == "human":
+            raise ValueError("--render human shows a window of this process: use it with --num-envs 0")
+        if self.num_envs > 0 and (self.breakdown or self.action_noise):
             # --action-noise: one noise stream runs through the episodes in order, as they play in one env.
-            raise ValueError("--breakdown and --action-noise play the episodes in this process: use --num-envs 1")
+            raise ValueError("--breakdown and --action-noise play the episodes in this process: use --num-envs 0")
         if self.video and not self.video.lower().endswith(".gif"):
             raise ValueError(f"--video must name a .gif file, got {self.video!r}")
         if self.plot and not self.plot.lower().endswith(".png"):
@@ -176,7 +176,7 @@ def play(
     record = bool(cfg.plot or cfg.video)
     breakdown = task.breakdown(env) if cfg.breakdown else None
     with acting_threads():
-        if cfg.num_envs > 1:
+        if cfg.num_envs > 0:
             with EnvPool(task, {**env_kwargs, "render_mode": render_mode}, cfg.num_envs) as pool:
                 episodes = pool.evaluate(act, seeds, record=record)
         elif breakdown:

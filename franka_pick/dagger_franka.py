@@ -47,13 +47,15 @@ class Config(DaggerConfig):
     # loses to blend, whose default stays. --gate-threshold 0 is the report's DAgger.
     gate_threshold: float = new_default(DaggerConfig, "gate_threshold", 0.5)
     # 50 episodes picked worse iterations: on the default runs' own weights, 593/600 held-out
-    # successes against 599/600 (docs/RESULTS.md, "The Franka default in 8 minutes").
+    # successes against 599/600 (docs/RESULTS.md, "The Franka default's wall time").
     val_episodes: int = new_default(DaggerConfig, "val_episodes", 100)
-    # Validation plays in env processes while the next iteration collects and trains with one thread:
-    # the weights of one env, and the default run in 9 min 4 s instead of 11 min 24 s with torch's two
-    # threads and one env (docs/RESULTS.md, "The Franka default in 8 minutes"). Minibatches of 32 lost
-    # there (592/600 against 599/600), so they stay 64.
-    num_envs: int = new_default(DaggerConfig, "num_envs", 2)
+    # Validation plays in an env process while the next iteration collects and trains with one thread,
+    # each on a core of its own: the weights of validating in the run's env, and on a 2-core Xeon the
+    # default run in 11 min 1 s against 12 min 1 s with 2 env processes, which slowed training (9 min
+    # 4 s with 2 on an AMD EPYC, against 11 min 24 s with torch's two threads and no env process;
+    # docs/RESULTS.md, "The Franka default's wall time"). Minibatches of 32 lost there (592/600
+    # against 599/600), so they stay 64.
+    num_envs: int = new_default(DaggerConfig, "num_envs", 1)
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")
     variant: str = arg(

@@ -241,6 +241,6 @@ def test_a_comparison_has_methods_it_knows_and_the_benchmark_has_no_comparison_o
     assert run.default_method(load_task("path2d").config()()) == "dagger_blend"
     assert run.default_method(load_task("franka_pick").config()()) == "dagger_gated"
     franka = load_task("franka_pick")
-    assert franka.config()().num_envs == 2  # the Franka validates beside training, a benchmark run in itself
-    assert run.base_config(franka, run.Config(tasks="franka_pick")).num_envs == 1
+    assert franka.config()().num_envs == 1  # the Franka validates beside training, a benchmark run in itself
+    assert run.base_config(franka, run.Config(tasks="franka_pick")).num_envs == 0
     assert run.Config(tasks="path2d", methods="bc,dagger_gated,bc").method_names == ["bc", "dagger_gated"]

@@ -108,8 +108,8 @@ def test_the_policy_acts_with_one_thread_and_trains_with_omp_num_threads(tmp_pat
 @pytest.mark.slow  # starts env processes
 def test_without_omp_num_threads_a_run_beside_env_processes_trains_with_one_thread(tmp_path, monkeypatch):
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
-    assert _thread_counts(tmp_path / "one env") == {(True, 1), (False, 2)}
-    assert _thread_counts(tmp_path / "env processes", num_envs=2) == {(True, 1), (False, 1)}
+    assert _thread_counts(tmp_path / "its own env") == {(True, 1), (False, 2)}
+    assert _thread_counts(tmp_path / "an env process", num_envs=1) == {(True, 1), (False, 1)}
 
 
 def test_existing_run_is_not_overwritten_silently(tmp_path):

@@ -39,24 +39,27 @@ def test_pool_episodes_equal_serial_episodes(num_envs):
     env.close()
 
 
-def test_a_run_that_validates_in_env_processes_equals_the_run_with_one_env(tmp_path):
+def test_a_run_that_validates_in_env_processes_equals_the_run_that_validates_in_its_own_env(tmp_path):
     # Iteration i validates in the env processes while i + 1 trains, and is saved after it.
     def run(num_envs):
         run_dir = tmp_path / f"{num_envs}"
         return run_dagger(PATH2D, tiny_config(run_dir, iterations=3, val_episodes=5, num_envs=num_envs)), run_dir
 
-    (serial, one), (parallel, two) = run(1), run(2)
-    untimed = [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in serial]
-    assert untimed == [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in parallel]
+    def untimed(rows):
+        return [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in rows]
+
+    serial, here = run(0)  # in the run's own env
     assert len({row["val_success_rate"] for row in serial}) > 1  # the validations tell the policies apart
-    for name in ("iter_001.pkl", "iter_002.pkl", "iter_003.pkl"):
-        assert (one / "data" / name).read_bytes() == (two / "data" / name).read_bytes()
-    for name in ("model_1.pth", "model_2.pth", "model_3.pth", "best.pth", "optimizer.pth"):
-        a, b = (load_checkpoint(d / "models" / name, "path2d") for d in (one, two))
-        assert a.get("iteration") == b.get("iteration"), name
-        for key in ("state_dict", "optimizer"):
-            if key in a:
-                assert _equal(a[key], b[key]), (name, key)
+    for rows, there in (run(1), run(2)):
+        assert untimed(rows) == untimed(serial)
+        for name in ("iter_001.pkl", "iter_002.pkl", "iter_003.pkl"):
+            assert (here / "data" / name).read_bytes() == (there / "data" / name).read_bytes()
+        for name in ("model_1.pth", "model_2.pth", "model_3.pth", "best.pth", "optimizer.pth"):
+            a, b = (load_checkpoint(d / "models" / name, "path2d") for d in (here, there))
+            assert a.get("iteration") == b.get("iteration"), name
+            for key in ("state_dict", "optimizer"):
+                if key in a:
+                    assert _equal(a[key], b[key]), (name, key)
 
 
 def _equal(a, b):
@@ -69,7 +72,7 @@ def _equal(a, b):
     return a == b
 
 
-@pytest.mark.parametrize("num_envs", [1, 2])
+@pytest.mark.parametrize("num_envs", [0, 1])
 def test_an_error_in_training_keeps_the_iteration_before_it_whatever_the_env_processes(tmp_path, monkeypatch, num_envs):
     calls = []
 
