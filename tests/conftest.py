@@ -6,10 +6,11 @@ import os
 # Headless: pygame must never try to open a window or an audio device in the tests.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-if os.environ.get("PYTEST_XDIST_WORKER"):
-    # A worker per core: with torch's default of a thread per core each, they would contend for the
-    # cores (the quick subset took 76 s so, 23 s with one thread each). Read by torch when it loads.
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+# One torch thread, read by torch when it loads, with or without a worker per core (-n): the tests
+# that compare runs need one thread count for all of them (the weights depend on it, and a run
+# beside env processes trains with one), and workers with torch's default of a thread per core
+# each would contend for the cores (the quick subset took 76 s so, 23 s with one thread each).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest  # noqa: E402  (after the settings above: these load torch)
 from same_runs import EARLIER_FRANKA, QuickBench  # noqa: E402
