@@ -303,14 +303,14 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
                     fit = _train(cfg, policy, optimizer, dataset, generator, device)
                 row = _row(i, beta, collected, dataset, fit, seconds)
                 validator.submit(row, policy, optimizer, shard_digest)
-                row["cpu_seconds"] = time.process_time() - cpu_start  # with one env, its validation too
+                row["cpu_seconds"] = time.process_time() - cpu_start  # in the run's env, its validation too
                 for trained in validator.ready(last=i == last or stopped):
                     best = _save(trained, files, kwargs, rows, best, board)
                 if stopped:
                     break
         except BaseException:
-            # Keep each iteration whose validation finished, as one env would have saved it before
-            # the next began; only after the iterations before it are saved.
+            # Keep each iteration whose validation finished, as validating in the run's env would have
+            # saved it before the next began; only after the iterations before it are saved.
             for trained in validator.salvage():
                 if len(rows) != trained.iteration - 1:
                     break

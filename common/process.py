@@ -37,9 +37,10 @@ def run_threads(env_processes: bool) -> contextlib.AbstractContextManager[None]:
     """Train with one torch thread while env processes play beside the run, unless OMP_NUM_THREADS
     says otherwise; restore the thread count after.
 
-    The env processes need the other cores: the default Franka run took 9 min 4 s with one training
-    thread and 11 min 24 s with torch's two and no env process, where two threads beside the env
-    processes gained nothing (docs/RESULTS.md, "One thread beside env processes").
+    The env processes need the other cores: the Franka's default run with 2 env processes took
+    9 min 4 s with one training thread and 11 min 24 s with torch's two and no env process, where
+    two threads beside the env processes gained nothing (docs/RESULTS.md, "One thread beside env
+    processes").
     """
     one = env_processes and "OMP_NUM_THREADS" not in os.environ
     return torch_threads(1 if one else torch.get_num_threads())

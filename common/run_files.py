@@ -104,17 +104,20 @@ def read_manifest(models_dir: Path, task: str | None = None) -> dict[str, Any] |
     except (OSError, UnicodeDecodeError, ValueError) as e:
         raise ResumeError(f"{path}: unreadable run manifest ({type(e).__name__})") from None
     malformed = ResumeError(f"{path}: malformed run manifest (wrong task, types or keys)")
-    if not isinstance(manifest, dict) or not isinstance(manifest.get("format"), str):
+    # What every format has written: a manifest without it is no run's, one with it may be an older run's.
+    if not (
+        isinstance(manifest, dict)
+        and isinstance(manifest.get("config"), dict)
+        and isinstance(manifest.get("run_id"), str)
+        and isinstance(manifest.get("completed_iterations"), int)
+    ):
         raise malformed
-    if manifest["format"] != MANIFEST_FORMAT:
+    if manifest.get("format") != MANIFEST_FORMAT:
         return None
-    done, best, files = manifest.get("completed_iterations"), manifest.get("best_iteration"), manifest.get("files")
+    done, best, files = manifest["completed_iterations"], manifest.get("best_iteration"), manifest.get("files")
     well_formed = (
         isinstance(manifest.get("task"), str)
         and task in (None, manifest["task"])
-        and isinstance(manifest.get("config"), dict)
-        and isinstance(manifest.get("run_id"), str)
-        and isinstance(done, int)
         and isinstance(best, int)
         and 0 <= best <= done
         and isinstance(files, dict)
@@ -166,8 +169,11 @@ def saved_rows(models_dir: Path) -> list[dict[str, Any]]:
 def resume_reads(models_dir: Path, data_dir: Path) -> list[Path]:
     """The files that resuming the run in these folders reads, for a runner that ships a run elsewhere.
 
-    None where there is no manifest; else the manifest and, once an iteration is complete, the
-    metrics, the optimizer state, the last and the best model and every dataset shard.
+    Nothing where there is no manifest of this format; else the manifest and, once an iteration is
+    complete, the metrics, the optimizer state, the last and the best model and every dataset shard.
+
+    Raises:
+        ResumeError: the manifest is unreadable or malformed.
     """
     manifest = read_manifest(models_dir)
     if manifest is None:

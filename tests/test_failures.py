@@ -251,7 +251,10 @@ def test_a_non_finite_loss_stops_the_run_and_saves_nothing(tmp_path, monkeypatch
     ("manifest", "message"),
     [
         ("[1, 2]", "malformed run manifest"),
-        ('{"format": "dagger-run/2", "config": {}}', "not a run manifest of this version"),
+        (
+            '{"format": "dagger-run/2", "config": {}, "run_id": "a", "completed_iterations": 1}',
+            "not a run manifest of this version",
+        ),
         ('{"format": "dagger-run/3", "task": "path2d", "completed_iterations": "one"}', "malformed run manifest"),
     ],
 )

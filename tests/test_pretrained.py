@@ -91,7 +91,7 @@ def test_replay_evaluates_a_checkpoint_on_another_kind_of_world(tmp_path):
             json_path,
         )
         assert out.returncode == 0, out.stderr
-        results[layout] = json.loads((tmp_path / f"{layout}.json").read_text())
+        results[layout] = json.loads(json_path.read_text())
     fixed = run_main("path2d.replay", "models/path2d/pretrained.pth", "--episodes", 3)
     assert f"{results['fixed']['successes']}/3 successes" in fixed.stdout  # the checkpoint's own world
     assert results["fixed"]["final_errors"] != results["random"]["final_errors"]
