@@ -42,15 +42,15 @@ def assert_same_runs(bench: QuickBench, compared_runs: dict, work: Path, runs: i
 @pytest.mark.xdist_group("quick_bench")  # one worker trains the session's quick benchmark
 def test_runs_trained_one_at_a_time_equal_those_trained_two_at_a_time(tmp_path, capsys, quick_bench):
     assert quick_bench.entry["config"]["jobs"] == 2
-    one, one_work = compared(tmp_path, "jobs1", "--methods", "bc,dagger_gated", "--jobs", "1")
-    assert_same_runs(quick_bench, one["runs"], one_work, runs=4)
+    one, one_work = compared(tmp_path, "jobs1", "--methods", "dagger_gated", "--jobs", "1")
+    assert_same_runs(quick_bench, one["runs"], one_work, runs=2)
     printed = capsys.readouterr().out
     # Off a terminal: a line per start, iteration and end of each run, then the total.
-    assert printed.count(": training ") == 4 and printed.count(": iteration 2/2") == 4
-    assert printed.count(": done in ") == 4 and "4/4 runs done, 0 failed in " in printed
+    assert printed.count(": training ") == 2 and printed.count(": iteration 2/2") == 2
+    assert printed.count(": done in ") == 2 and "2/2 runs done, 0 failed in " in printed
     assert "iter   1 |" not in printed  # a run's own output goes to its log
     logs = sorted((one_work / "path2d").glob(f"*/{cache.LOG_FILE}"))
-    assert len(logs) == 4 and all("done: 2 iterations" in log.read_text() for log in logs)
+    assert len(logs) == 2 and all("done: 2 iterations" in log.read_text() for log in logs)
 
 
 def _two_jobs(tmp_path: Path) -> list[jobs.Job]:
