@@ -16,11 +16,11 @@ import os
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
+from common.task import ROOT
+
 # common.cli.guarded sets these for the script; the test's process gets its own back.
 HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
