@@ -37,24 +37,46 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
     exit code 2.
     """
     parser = _OneLineParser(prog=prog, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    groups = _flag_groups(cls, parser)
     for f in dataclasses.fields(cls):
-        meta = f.metadata
+        meta, group = f.metadata, groups[f.name]
         kwargs: dict[str, Any] = {"help": meta.get("help", "")}
         if meta.get("positional"):
-            parser.add_argument(f.name, type=type(f.default), **kwargs)
+            group.add_argument(f.name, type=type(f.default), **kwargs)
             continue
         flag = "--" + f.name.replace("_", "-")
         if isinstance(f.default, bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, **kwargs)
+            group.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, **kwargs)
         else:
             choices = meta.get("choices")
-            parser.add_argument(flag, type=type(f.default), default=f.default, choices=choices, **kwargs)
+            group.add_argument(flag, type=type(f.default), default=f.default, choices=choices, **kwargs)
     args = vars(parser.parse_args(argv))
     try:
         return cls(**args)
     except ValueError as e:
         fail(str(e), parser.prog)
     raise AssertionError("unreachable")
+
+
+def declared_by(cls: type, name: str) -> type:
+    """The dataclass among `cls` and its bases that first declared the field `name` (a subclass may redeclare it)."""
+    return next(c for c in reversed(cls.__mro__) if name in vars(c).get("__annotations__", {}))
+
+
+def _flag_groups(cls: type, parser: argparse.ArgumentParser) -> dict[str, Any]:
+    """Where --help lists each field: in the group of the class that declared it first (declared_by).
+
+    A group is titled by its class's docstring, up to the first ";". The groups follow the classes
+    from `cls` to its bases, so that a task's script shows its own settings, then the DAgger run's,
+    then the collection schemes'. A class alone is no group.
+    """
+    declared = {f.name: declared_by(cls, f.name) for f in dataclasses.fields(cls)}
+    classes = [c for c in cls.__mro__ if c in declared.values()]
+    if len(classes) == 1:
+        return dict.fromkeys(declared, parser)
+    titles = {c: (c.__doc__ or c.__name__).strip().splitlines()[0].split(";")[0].rstrip(".") for c in classes}
+    groups = {c: parser.add_argument_group(titles[c]) for c in classes}
+    return {name: groups[c] for name, c in declared.items()}
 
 
 class Stopped(KeyboardInterrupt):

@@ -1,6 +1,7 @@
 """Who acts at each collection step, and which steps are labelled: DAgger's collection schemes.
 
-The report's DAgger lets the beta-mixture of expert and student act and labels every visited
+The report's DAgger lets the beta-mixture of expert and student act (blending their actions;
+--mixing switch lets the expert act with probability beta instead) and labels every visited
 state. Its own listed weakness is that a poor early student then rarely reaches the late phases
 of a task (on the Franka: lowering the cube and letting go), so D holds few of those states.
 Two schemes from the literature keep the student's states but still reach every phase:
@@ -28,6 +29,7 @@ import numpy as np
 from common.cli import arg, check_range
 
 EXPERTS = ("privileged", "human", "scripted")
+MIXING_MODES = ("blend", "switch")
 
 
 class StopCollection(Exception):
@@ -131,6 +133,12 @@ class RollIn:
 class CollectionSettings:
     """The flags of the collection schemes; at their defaults a run collects as the report's DAgger."""
 
+    mixing: str = arg(
+        "blend",
+        "how pi_i acts: blend, a = beta a* + (1-beta) a_hat (the report's); switch, the expert acts with "
+        "probability beta",
+        choices=MIXING_MODES,
+    )
     explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")
     gate_threshold: float = arg(
         0.0,

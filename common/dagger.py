@@ -53,7 +53,6 @@ if TYPE_CHECKING:
 
 VALIDATION_SEED = 1_000_000
 COLLECTION_SEED = 10_000_000
-MIXING_MODES = ("blend", "switch")
 
 log = logging.getLogger(__name__)
 
@@ -71,11 +70,6 @@ class DaggerConfig(CollectionSettings):
     )
     beta_schedule: str = arg("exponential", "beta_i schedule", choices=SCHEDULES)
     beta_base: float = arg(0.9, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
-    mixing: str = arg(
-        "blend",
-        "blend: a = beta a* + (1-beta) a_hat; switch: the expert acts with probability beta",
-        choices=MIXING_MODES,
-    )
     lr: float = arg(1e-4, "Adam learning rate")
     train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
     retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")

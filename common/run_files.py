@@ -29,6 +29,7 @@ from torch import nn
 from tqdm import tqdm
 
 from common.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from common.cli import declared_by
 from common.dataset import SHARD_GLOB, AggregatedDataset, digest, shard_path
 from common.fileio import atomic_write_bytes
 from common.task import TaskKwargs
@@ -152,8 +153,7 @@ def added_default(config: type, name: str) -> Any:
     A task's Config may give an inherited setting another default (franka_pick's gate), which a run
     saved before the setting was added did not have.
     """
-    declaring = next(c for c in reversed(config.__mro__) if name in vars(c).get("__annotations__", {}))
-    return declaring.__dataclass_fields__[name].default
+    return declared_by(config, name).__dataclass_fields__[name].default
 
 
 def same_run(manifest: dict[str, Any], cfg: Any) -> bool:

@@ -55,6 +55,12 @@ def test_help_shows_every_flag_with_its_default():
     ):
         assert flag in out.stdout
     assert "(default: 0.9)" in out.stdout and "(default: models/path2d)" in out.stdout
+    # Grouped by the class that declares each flag: the task's, the run's, the collection schemes'.
+    sections = ["DAgger on path2d:", "Settings of a DAgger run that every task shares:", "The flags of the collection"]
+    starts = [out.stdout.index(section) for section in sections]
+    assert starts == sorted(starts)
+    assert starts[0] < out.stdout.index("  --layout-mode") < starts[1] < out.stdout.index("  --models-dir") < starts[2]
+    assert starts[2] < out.stdout.index("  --mixing") and starts[2] < out.stdout.index("  --gate-threshold")
 
 
 def _one_line_error(out, *fragments):
