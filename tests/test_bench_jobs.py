@@ -11,10 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from same_runs import QuickBench, run_differences
+from tiny_run import tiny_config
 
 from bench import cache, evaluation, jobs, run
 from common.checkpoint import CheckpointError
 from common.cli import parse_config
+from common.dagger import run_dagger
 from common.task import load_task
 from path2d.dagger_path2d import Config as Path2DConfig
 
@@ -135,11 +137,12 @@ def test_an_evaluation_measures_the_same_in_any_process_after_any_other():
 
 
 def test_evaluations_in_processes_measure_what_they_measure_here_and_pass_on_their_errors(tmp_path):
-    trained = _two_jobs(tmp_path)
-    jobs.train_all(trained, lambda todo, progress: jobs.train_locally(todo, progress, 2, 1))
-    env, expert_kwargs = trained[0].cfg.task_kwargs()[:2]
+    trained = [tiny_config(tmp_path / f"seed{seed}", iterations=1, seed=seed) for seed in (0, 1)]
+    for cfg in trained:
+        run_dagger(load_task("path2d"), cfg)
+    env, expert_kwargs = trained[0].task_kwargs()[:2]
     expert = evaluation.Evaluation("path2d", env, expert_kwargs, "", (0, 1))
-    models = [replace(expert, model=str(Path(job.cfg.models_dir) / "best.pth")) for job in trained]
+    models = [replace(expert, model=str(Path(cfg.models_dir) / "best.pth")) for cfg in trained]
     played = list(evaluation.play_all([*models, expert], 2, threads=1))
     here = list(evaluation.play_all(models, 1, threads=1))  # in this process
     assert [p.mse for p in played] == [p.mse for p in here] + [0.0] and here[0].mse > 0

@@ -17,8 +17,8 @@ from path2d.task import TASK as PATH2D
 pytestmark = pytest.mark.slow  # starts env processes
 
 
-@pytest.mark.parametrize("num_envs", [2, 3])
-def test_pool_episodes_equal_serial_episodes(num_envs):
+def test_pool_episodes_equal_serial_episodes():
+    num_envs = 3  # 7 episodes over 3 processes: each process plays several, and they end out of order
     env_kwargs = {"image_size": 32, "layout_mode": "random"}
     env = PATH2D.make_env(**env_kwargs)
     policy = PATH2D.make_policy(image_size=32)  # an untrained policy: long, varied episodes

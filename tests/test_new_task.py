@@ -156,9 +156,13 @@ def test_a_third_task_trains_replays_demonstrates_and_benchmarks_from_its_folder
     assert manifest["task"] == "reach" and manifest["completed_iterations"] == 3
     assert "/3 successes" in run("-m", "reach.replay", "models/reach/best.pth", "--episodes", "3")
     assert "proportional expert: 3/3 successes" in run("-m", "reach.demo_expert", "--episodes", "3")
-    run("-m", "bench.run", "--quick", "--train-seeds", "1", "--tasks", "reach", "--out", "out", "--work-dir", "bench")
+    # The sweep's one b is the default's: its run is DAgger blend's, trained once.
+    quick = ["--quick", "--train-seeds", "1", "--sweep-bases", "0.9"]
+    run("-m", "bench.run", *quick, "--tasks", "reach", "--out", "out", "--work-dir", "bench")
     results = json.loads((tmp_path / "out" / "results.json").read_text())["tasks"]["reach"]
     assert results["methods"]["expert"]["successes"] == 6 and len(results["methods"]["dagger_blend"]["seeds"]) == 1
+    assert [point["beta_base"] for point in results["beta_sweep"]] == [0.9]
+    assert len(list((tmp_path / "bench" / "reach").glob("*/models/run.json"))) == 5  # 4 methods, the retrain run
     assert results["figures"] == [
         "reach_beta_sweep.png",
         "reach_covariate_shift.png",
