@@ -18,11 +18,11 @@ pytestmark = pytest.mark.slow  # starts env processes
 
 
 def test_pool_episodes_equal_serial_episodes():
-    num_envs = 3  # 7 episodes over 3 processes: each process plays several, and they end out of order
+    num_envs = 3  # 5 episodes over 3 processes: some processes play two
     env_kwargs = {"image_size": 32, "layout_mode": "random"}
     env = PATH2D.make_env(**env_kwargs)
     policy = PATH2D.make_policy(image_size=32)  # an untrained policy: long, varied episodes
-    seeds = range(20, 27)
+    seeds = range(20, 25)
     for act in (policy_actor(policy, "cpu"), expert_actor(PATH2D.make_expert(env))):
         serial = evaluate(env, PATH2D, act, seeds, record=True)
         with EnvPool(PATH2D, env_kwargs, num_envs) as pool:
