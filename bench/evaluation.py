@@ -25,7 +25,7 @@ import torch
 
 from bench.probes import Probe
 from common.checkpoint import load_policy
-from common.native_output import quiet_native_output
+from common.native_output import redirected_output
 from common.process import torch_threads
 from common.rollout import Episode, evaluate, expert_actor, policy_actor, resolve_device
 from common.task import load_task
@@ -99,7 +99,7 @@ class WorkerDied(ChildProcessError):  # an OSError, so that the scripts end on i
 
 def _play_quietly(evaluation: Evaluation) -> Played:
     """`play`, in a pool's process: PyBullet's banner at every connect would break the progress lines."""
-    with quiet_native_output():
+    with redirected_output():
         return play(evaluation)
 
 

@@ -25,17 +25,13 @@ so that the progress lines show the runs that train and not those that wait; Ray
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import json
 import logging
-import os
 import shutil
-import sys
 import tempfile
 import time
 import traceback
-from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -47,6 +43,7 @@ from bench import cache
 from bench.jobs import POLL_SECONDS, Failure, Job, Progress, log_header, usable_cores
 from common.dagger import DaggerConfig
 from common.fileio import atomic_write_bytes
+from common.native_output import redirected_output
 from common.run_files import MANIFEST_FILE, resume_reads
 from common.task import load_task
 
@@ -59,26 +56,6 @@ def _relocated(manifest: bytes, cfg: DaggerConfig) -> bytes:
     content = json.loads(manifest)
     content["config"] |= {"models_dir": cfg.models_dir, "data_dir": cfg.data_dir}
     return json.dumps(content, indent=2).encode()
-
-
-@contextlib.contextmanager
-def _output_to(path: Path) -> Iterator[None]:
-    """Send this process's stdout and stderr, Python's and C's alike (PyBullet prints from C), to the end of `path`."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    try:
-        with path.open("ab") as log:
-            os.dup2(log.fileno(), 1)
-            os.dup2(log.fileno(), 2)
-            yield
-    finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        for fd, copy in zip((1, 2), saved, strict=True):
-            os.dup2(copy, fd)
-            os.close(copy)
 
 
 def _one_line(error: BaseException) -> str:
@@ -125,7 +102,7 @@ def train_iteration(job: Job, files: dict[str, Any], threads: int) -> Outcome:
         log.write_bytes(log_header(job, done))
         start = time.perf_counter()
         error = None
-        with _output_to(log):
+        with redirected_output(log):
             try:
                 cache.train(load_task(job.task), here, stop_after=done + 1)
             except Exception as e:  # any error of one run is reported, and the others go on

@@ -22,9 +22,9 @@ import numpy as np
 
 from common.display import check_env_args
 from common.image import to_grayscale
-from common.native_output import quiet_native_output
+from common.native_output import redirected_output
 
-with quiet_native_output():  # PyBullet prints its build time when first imported
+with redirected_output():  # PyBullet prints its build time when first imported
     import pybullet as p
     import pybullet_data
     from panda_gym.envs.core import Task
@@ -383,7 +383,7 @@ class FrankaPickEnv(gym.Env):
         self.camera = camera or Camera()
         self.render_view = render_view
         # PyBullet's GUI only for a window; otherwise DIRECT with the CPU (Tiny) renderer.
-        with quiet_native_output():  # PyBullet's banner at connect
+        with redirected_output():  # PyBullet's banner at connect
             self.sim = PyBullet(render_mode="human" if render_mode == "human" else "rgb_array", renderer="Tiny")
         self.render_mode = render_mode
         self.robot = LowPolyPanda(self.sim, block_gripper=False, base_position=np.array(ROBOT_BASE), control_type="ee")
