@@ -26,7 +26,6 @@ so that the progress lines show the runs that train and not those that wait; Ray
 from __future__ import annotations
 
 import importlib
-import json
 import logging
 import shutil
 import tempfile
@@ -41,21 +40,13 @@ import torch
 
 from bench import cache
 from bench.jobs import POLL_SECONDS, Failure, Job, Progress, log_header, usable_cores
-from common.dagger import DaggerConfig
 from common.fileio import atomic_write_bytes
 from common.native_output import redirected_output
-from common.run_files import MANIFEST_FILE, resume_reads
+from common.run_files import MANIFEST_FILE, moved_manifest, resume_reads
 from common.task import load_task
 
 RETRIES = 3  # tries of an iteration beyond the first whose worker or node died
 MANIFEST = f"models/{MANIFEST_FILE}"  # the files of a run by their path in its folder: models/..., data/...
-
-
-def _relocated(manifest: bytes, cfg: DaggerConfig) -> bytes:
-    """A run's manifest with its folders set to `cfg`'s, so that the run resumes where it now lies."""
-    content = json.loads(manifest)
-    content["config"] |= {"models_dir": cfg.models_dir, "data_dir": cfg.data_dir}
-    return json.dumps(content, indent=2).encode()
 
 
 def _one_line(error: BaseException) -> str:
@@ -93,7 +84,7 @@ def train_iteration(job: Job, files: dict[str, Any], threads: int) -> Outcome:
         run = Path(tmp) / job.folder.name  # named as in the cache, for the lines the run prints
         here = replace(cfg, models_dir=str(run / "models"), data_dir=str(run / "data"))
         sent = {name: data if isinstance(data, bytes) else ray.get(data) for name, data in files.items()}
-        sent = {name: _relocated(data, here) if name == MANIFEST else data for name, data in sent.items()}
+        sent = {name: moved_manifest(data, here) if name == MANIFEST else data for name, data in sent.items()}
         for name, data in sent.items():
             atomic_write_bytes(run / name, data)
         done = cache.progress(here)[1]
@@ -146,7 +137,7 @@ class _Active:
             log.write(outcome.log)
         for name in sorted(outcome.files, key=lambda n: n == MANIFEST):
             data = outcome.files[name]
-            atomic_write_bytes(folder / name, _relocated(data, self.job.cfg) if name == MANIFEST else data)
+            atomic_write_bytes(folder / name, moved_manifest(data, self.job.cfg) if name == MANIFEST else data)
 
 
 def _gpus(job: Job) -> int:

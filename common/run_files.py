@@ -161,6 +161,13 @@ def same_run(manifest: dict[str, Any], cfg: Any) -> bool:
     return manifest["run_id"] == run_identity(cfg) and differing_setting(manifest["config"], cfg) is None
 
 
+def moved_manifest(manifest: bytes, cfg: Any) -> bytes:
+    """A manifest (its bytes) with the run's folders set to `cfg`'s: for a run whose files were copied elsewhere."""
+    content = json.loads(manifest)
+    content["config"] |= {name: getattr(cfg, name) for name in PATH_SETTINGS}
+    return json.dumps(content, indent=2).encode()
+
+
 def saved_rows(models_dir: Path) -> list[dict[str, Any]]:
     """The metrics rows of the run in `models_dir`, one per complete iteration."""
     return [json.loads(line) for line in (models_dir / METRICS_FILE).read_text().splitlines()]

@@ -1,6 +1,8 @@
 """bench.run --ray: the runs trained as Ray tasks, one iteration each, are those trained on one machine."""
 
+import json
 import os
+from pathlib import Path
 
 import pytest
 import torch
@@ -36,4 +38,7 @@ def test_runs_trained_on_local_ray_equal_those_trained_on_one_machine(tmp_path, 
     assert ", resuming after iteration 1" in printed and "2/2 runs done, 0 failed in " in printed
     log = (cache.folder(started) / cache.LOG_FILE).read_text()
     assert "resuming after iteration 1 with 30 samples" in log and "done: 2 iterations" in log
+    # Trained in a worker's temporary folder, the run's manifest names its folders in the cache.
+    manifest = json.loads((Path(started.models_dir) / "run.json").read_text())
+    assert (manifest["config"]["models_dir"], manifest["config"]["data_dir"]) == (started.models_dir, started.data_dir)
     assert_same_runs(quick_bench, on_ray["runs"], ray_work, runs=2)
