@@ -11,17 +11,17 @@ from typing import Any
 
 import torch
 
+from bench.jobs import usable_cores
 from common.fileio import atomic_write_bytes
 
 
 def machine() -> dict[str, Any]:
     """What the numbers were measured on."""
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return {
         "platform": platform.platform(),
         "processor": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
-        "usable_cpus": usable,
+        "usable_cpus": usable_cores(),
         "torch_threads": torch.get_num_threads(),
         "python": platform.python_version(),
         "torch": torch.__version__,
