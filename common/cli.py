@@ -74,7 +74,7 @@ def _flag_groups(cls: type, parser: argparse.ArgumentParser) -> dict[str, Any]:
     classes = [c for c in cls.__mro__ if c in declared.values()]
     if len(classes) == 1:
         return dict.fromkeys(declared, parser)
-    titles = {c: (c.__doc__ or c.__name__).strip().splitlines()[0].split(";")[0].rstrip(".") for c in classes}
+    titles = {c: c.__doc__.strip().splitlines()[0].split(";")[0].rstrip(".") for c in classes}
     groups = {c: parser.add_argument_group(titles[c]) for c in classes}
     return {name: groups[c] for name, c in declared.items()}
 

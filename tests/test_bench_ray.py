@@ -14,6 +14,7 @@ pytest.importorskip("ray", reason="ray is not installed (pip install -e '.[ray]'
 
 from test_bench_jobs import assert_same_runs, compared  # noqa: E402  (after the skip, like ray itself)
 
+from common.run_files import MANIFEST_FILE  # noqa: E402
 from common.task import load_task  # noqa: E402
 
 pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
@@ -39,6 +40,6 @@ def test_runs_trained_on_local_ray_equal_those_trained_on_one_machine(tmp_path, 
     log = (cache.folder(started) / cache.LOG_FILE).read_text()
     assert "resuming after iteration 1 with 30 samples" in log and "done: 2 iterations" in log
     # Trained in a worker's temporary folder, the run's manifest names its folders in the cache.
-    manifest = json.loads((Path(started.models_dir) / "run.json").read_text())
+    manifest = json.loads((Path(started.models_dir) / MANIFEST_FILE).read_text())
     assert (manifest["config"]["models_dir"], manifest["config"]["data_dir"]) == (started.models_dir, started.data_dir)
     assert_same_runs(quick_bench, on_ray["runs"], ray_work, runs=2)
