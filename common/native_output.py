@@ -26,8 +26,8 @@ def redirected_output(path: str | Path = os.devnull) -> Iterator[None]:
     errors. Given a file (its folder must exist), it keeps a whole run's output, as a log does.
     Python exceptions propagate as usual.
     """
-    target = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     _flush_all()  # what was written before goes where it was meant to
+    target = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     saved = [os.dup(1), os.dup(2)]
     try:
         os.dup2(target, 1)

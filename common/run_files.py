@@ -165,7 +165,11 @@ def moved_manifest(manifest: bytes, cfg: Any) -> bytes:
     """A manifest (its bytes) with the run's folders set to `cfg`'s: for a run whose files were copied elsewhere."""
     content = json.loads(manifest)
     content["config"] |= {name: getattr(cfg, name) for name in PATH_SETTINGS}
-    return json.dumps(content, indent=2).encode()
+    return _manifest_bytes(content)
+
+
+def _manifest_bytes(manifest: dict[str, Any]) -> bytes:
+    return json.dumps(manifest, indent=2).encode()
 
 
 def saved_rows(models_dir: Path) -> list[dict[str, Any]]:
@@ -329,7 +333,7 @@ class RunFiles:
             "files": self._digests,
             "optimizer": self._optimizer_digest,
         }
-        atomic_write_bytes(self.models_dir / MANIFEST_FILE, json.dumps(manifest, indent=2).encode())
+        atomic_write_bytes(self.models_dir / MANIFEST_FILE, _manifest_bytes(manifest))
 
     def _verified_bytes(self, path: Path, expected: str) -> bytes:
         """The file's bytes, once they are shown to be those the run wrote."""
