@@ -78,10 +78,10 @@ from bench.probes import describe
 from bench.report import generated_parts, machine, read_results, summary, update_results, write_generated
 from bench.stats import across_seeds, pool_curves, versus, wilson_interval
 from common.checkpoint import CheckpointError, load_policy
-from common.cli import arg, check_minimum, guarded, parse_config
+from common.cli import arg, check_minimum, check_names, guarded, parse_config
 from common.dagger import DaggerConfig, check_test_episodes
 from common.dataset import AggregatedDataset, DatasetError
-from common.fileio import atomic_write_bytes, check_writable
+from common.fileio import atomic_write_bytes, check_folder_writable, check_writable, output_of
 from common.process import torch_threads
 from common.rollout import resolve_device
 from common.task import ROOT, Task, load_task, task_names
@@ -183,13 +183,9 @@ class Config:
                     setattr(self, name, value)
         # A smoke check's numbers mean nothing: by default they stay out of docs/.
         self.out = self.out or (str(Path(self.work_dir) / "quick") if self.quick else "docs/results")
-        if not self.task_names:
-            raise ValueError(f"--tasks must name one task or more, got {self.tasks!r}")
-        for name in self.task_names:
-            try:
-                load_task(name)
-            except ValueError as e:
-                raise ValueError(f"--tasks: {e}") from None
+        check_names("--tasks", self.tasks, check=load_task)
+        check_names("--methods", self.methods, choices=METHODS, allow_empty=True)
+        resolve_device(self.device)  # a device this machine lacks stops the call before any training
         check_minimum(
             self,
             1,
@@ -218,9 +214,6 @@ class Config:
             bases = []
         if not bases or not all(0 <= b <= 1 for b in bases):
             raise ValueError(f"--sweep-bases must be numbers in [0, 1], comma-separated, got {self.sweep_bases!r}")
-        unknown = sorted(set(self.method_names) - set(METHODS))
-        if unknown:
-            raise ValueError(f"--methods must name some of {', '.join(METHODS)}, got {self.methods!r}")
         if not self.comparing and (self.push or self.curves or self.json):
             raise ValueError("--push, --curves and --json are for a comparison: give --methods or --compare")
         if self.training and not self.comparing and Path(self.out).resolve() == DOCS_RESULTS:
@@ -228,6 +221,9 @@ class Config:
         for flag, path in (("--json", self.json), ("--curves", self.curves)):
             if path:
                 check_writable(path, flag)
+        check_folder_writable(self.work_dir, "--work-dir")
+        if not self.comparing:
+            check_folder_writable(self.out, "--out")
 
     @property
     def comparing(self) -> bool:
@@ -242,7 +238,7 @@ class Config:
     @property
     def method_names(self) -> list[str]:
         """The methods that --methods names, in order."""
-        return list(dict.fromkeys(m for m in self.methods.split(",") if m))
+        return self.methods.split(",") if self.methods else []
 
     @property
     def evaluation_processes(self) -> int:
@@ -252,7 +248,7 @@ class Config:
     @property
     def task_names(self) -> list[str]:
         """The tasks asked for, in order."""
-        return list(dict.fromkeys(name for name in self.tasks.split(",") if name))
+        return self.tasks.split(",")
 
 
 def default_method(base: DaggerConfig) -> str:
@@ -612,7 +608,8 @@ def compare_runs(cfg: Config) -> dict[str, Any]:
         if cfg.curves:
             draw_compared_curves(name, cfg, results[name]["curves"], same_curves(committed.get(name), cfg))
         if cfg.json:  # after each task, so that a later task's failure keeps the numbers so far
-            atomic_write_bytes(cfg.json, (json.dumps(results, indent=2) + "\n").encode())
+            with output_of("--json", cfg.json):
+                atomic_write_bytes(cfg.json, (json.dumps(results, indent=2) + "\n").encode())
     return results
 
 
@@ -722,7 +719,8 @@ def draw_compared_curves(
     if len(cfg.task_names) > 1:
         path = path.with_stem(f"{path.stem}_{name}")
     others = ", the others from bench.run" if len(shown) > len(curves) else ""
-    figures.plot_label_curve(shown, path, f"{name}: {', '.join(curves)} here{others}")
+    with output_of("--curves", path):
+        figures.plot_label_curve(shown, path, f"{name}: {', '.join(curves)} here{others}")
 
 
 def main(argv: list[str] | None = None) -> None:

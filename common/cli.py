@@ -34,7 +34,9 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
     A field's type is its default's; a field whose metadata has positional=True is a positional
     argument; "choices" restricts its values. Bad values, including those that
     `cls.__post_init__` rejects with ValueError, end the program with one line on stderr and
-    exit code 2.
+    exit code 2. So do settings that the command line sets away from their defaults where, under the
+    other settings, they would change nothing (the dataclass's `ineffective_settings()`, if it has one:
+    {field: why}); a default that has no effect stays silent.
     """
     parser = _OneLineParser(prog=prog, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     groups = _flag_groups(cls, parser)
@@ -52,10 +54,28 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
             group.add_argument(flag, type=type(f.default), default=f.default, choices=choices, **kwargs)
     args = vars(parser.parse_args(argv))
     try:
-        return cls(**args)
+        cfg = cls(**args)
     except ValueError as e:
         fail(str(e), parser.prog)
-    raise AssertionError("unreachable")
+    ineffective = getattr(cfg, "ineffective_settings", dict)()
+    defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+    for name in _given(parser, argv):
+        if name in ineffective and args[name] != defaults[name]:
+            fail(f"{_flag(name)} {ineffective[name]}", parser.prog)
+    return cfg
+
+
+def _given(parser: argparse.ArgumentParser, argv: list[str] | None) -> set[str]:
+    """The fields that the command line sets itself, whatever their value, rather than leaving at their defaults."""
+    actions = [a for a in parser._actions if a.dest != "help"]
+    defaults = [a.default for a in actions]
+    for action in actions:
+        action.default = argparse.SUPPRESS
+    try:
+        return set(vars(parser.parse_args(argv)))
+    finally:
+        for action, default in zip(actions, defaults, strict=True):
+            action.default = default
 
 
 def declared_by(cls: type, name: str) -> type:
@@ -151,6 +171,43 @@ def check_range(cfg: Any, low: float, high: float, *names: str) -> None:
     for name in names:
         if not low <= getattr(cfg, name) <= high:
             raise ValueError(f"{_flag(name)} must be in [{low:g}, {high:g}], got {getattr(cfg, name)}")
+
+
+def check_names(
+    flag: str,
+    value: str,
+    *,
+    choices: Iterable[str] | None = None,
+    check: Callable[[str], object] | None = None,
+    allow_empty: bool = False,
+) -> None:
+    """Raise ValueError naming `flag` unless `value` is a comma-separated list of distinct names.
+
+    Args:
+        flag: the flag, for the message.
+        value: what the command line gave, e.g. "bc,dagger_blend".
+        choices: the names allowed, if they are known in advance.
+        check: called on each name (a Python identifier); its ValueError is reported under `flag`.
+        allow_empty: whether "" (nothing named: the command's default) is allowed.
+    """
+    if not value and allow_empty:
+        return
+    names = value.split(",")
+    if not all(names):
+        raise ValueError(f"{flag} must be names separated by single commas, got {value!r}")
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise ValueError(f"{flag} names {', '.join(repeated)} more than once")
+    for name in names:
+        if choices is not None and name not in choices:
+            raise ValueError(f"{flag}: {name!r} is none of {', '.join(choices)}")
+        if not name.isidentifier():
+            raise ValueError(f"{flag}: {name!r} is not a name (letters, digits and _, not starting with a digit)")
+        if check is not None:
+            try:
+                check(name)
+            except ValueError as e:
+                raise ValueError(f"{flag}: {e}") from None
 
 
 def check_finite(cfg: Any) -> None:

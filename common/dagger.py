@@ -32,11 +32,12 @@ from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range
 from common.collection import CollectionSettings, Gate, NoGate, StopCollection
 from common.dataset import AggregatedDataset, DatasetError, load_shard
 from common.env_pool import EnvPool
+from common.fileio import check_folder_writable
 from common.human import PersonGate, ScriptedPerson, TeachingWindow, WindowError, display_problem, open_window
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 from common.plots import plot_learning_curve
 from common.process import acting_threads, keep_heap, release_memory, run_threads, tune_thread
-from common.rollout import Actor, policy_actor, resolve_device
+from common.rollout import Actor, check_device, policy_actor, resolve_device
 from common.run_files import (
     BEST_FILE,
     LEARNING_CURVE_FILE,
@@ -105,7 +106,9 @@ class DaggerConfig(CollectionSettings):
         check_finite(self)
         check_choices(self)
         self.check_collection()
-        check_range(self, 1, 100_000, "iterations", "steps_per_iter", "val_episodes")
+        check_range(self, 1, 100_000, "iterations", "val_episodes")
+        # Training holds out every VALIDATION_EVERY-th sample from the first: one sample leaves none to train on.
+        check_range(self, 2, 100_000, "steps_per_iter")
         check_range(self, 0, 64, "num_envs")
         check_range(self, 1, 4096, "batch_size")
         check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
@@ -116,11 +119,28 @@ class DaggerConfig(CollectionSettings):
             raise ValueError("--train-steps must be >= 1 unless --retrain-epochs is set")
         if not 0 < self.lr <= 1:
             raise ValueError(f"--lr must be in (0, 1], got {self.lr}")
-        if self.device not in ("auto", "cpu") and not self.device.startswith("cuda"):
-            raise ValueError(f"--device must be auto, cpu or cuda[:N], got {self.device!r}")
+        check_device(self.device)
         beta_schedule(self.beta_schedule, self.beta_base, self.iterations)  # validates both
         if self.resume and self.overwrite:
             raise ValueError("--resume and --overwrite exclude each other")
+        if self.tensorboard:
+            check_folder_writable(self.tensorboard, "--tensorboard")
+
+    def ineffective_settings(self) -> dict[str, str]:
+        """The settings that change nothing under the others, and why: the command line must not set them.
+
+        Each would still give the run a new identity for the same samples and weights.
+        """
+        ineffective = {}
+        if not self.gate_threshold:
+            ineffective["gate_hold"] = "has no effect without a gate (--gate-threshold)"
+        if not self.rollin_steps:
+            ineffective["rollin_labels"] = "has no effect without a roll-in (--rollin-steps)"
+        if self.beta_base == 1:  # beta is 1 at every iteration, under every schedule: the expert always acts
+            never = "has no effect when beta is 1 at every iteration (--beta-base 1): the expert always acts"
+            for name in ("mixing", "gate_threshold", "gate_hold", *(("rollin_steps",) if self.rollin_labels else ())):
+                ineffective.setdefault(name, never)
+        return ineffective
 
     def task_kwargs(self) -> TaskKwargs:
         """The keyword arguments of task.make_env, task.make_expert and task.make_policy.
@@ -364,6 +384,8 @@ def demonstrations(path: str, task: Task, env: gym.Env) -> Collected:
         path, task.name, env.observation_space.shape, space.shape[0], action_bounds=(space.low, space.high)
     )
     images, labels = shard["images"], shard["actions"]
+    if len(images) < 2:  # as --steps-per-iter: training holds out the first sample
+        raise DatasetError(f"{path}: {len(images)} demonstration(s); iteration 1 needs 2 or more to train on")
     return Collected(images, labels, expert_share=1.0, env_steps=0, takeovers=0, phases={}, stopped=False)
 
 

@@ -142,6 +142,8 @@ def load_shard(
     if not isinstance(actions, np.ndarray) or actions.shape != (len(images), action_dim):
         got = getattr(actions, "shape", None)
         raise DatasetError(f"{path}: actions of shape {got}, expected ({len(images)}, {action_dim})")
+    if not np.issubdtype(actions.dtype, np.floating):
+        raise DatasetError(f"{path}: labels of type {actions.dtype}, expected floating-point numbers")
     if expected is not None and (shard.get("run"), shard.get("iteration")) != (expected.run_id, expected.iteration):
         raise DatasetError(
             f"{path}: shard of iteration {shard.get('iteration')} of another run, expected iteration "

@@ -7,7 +7,7 @@ import os
 import re
 import stat
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
@@ -79,10 +79,37 @@ def check_writable(path: str | Path, flag: str) -> None:
     target = Path(os.path.realpath(path))
     if target.is_dir():
         raise ValueError(f"{flag} {path}: is a folder")
-    parent = target.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise ValueError(f"{flag} {path}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK) or (target.exists() and not os.access(target, os.W_OK)):
+    _check_creatable(target.parent, path, flag)
+    if target.exists() and not os.access(target, os.W_OK):
         raise ValueError(f"{flag} {path}: permission denied")
+
+
+def check_folder_writable(path: str | Path, flag: str) -> None:
+    """Raise ValueError naming `flag` unless `path` is, or can be made, a folder this process may write in.
+
+    Nothing is created: a command checks its output folders before any work, and a refused one
+    leaves nothing behind.
+    """
+    _check_creatable(Path(os.path.realpath(path)), path, flag)
+
+
+def _check_creatable(folder: Path, path: str | Path, flag: str) -> None:
+    existing = folder
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"{flag} {path}: {existing} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag} {path}: permission denied")
+
+
+@contextlib.contextmanager
+def output_of(flag: str, path: str | Path) -> Iterator[None]:
+    """Report an OSError of writing the output file `path` as a ValueError naming `flag` and `path`.
+
+    atomic_write's errors name its temporary file, which the user never asked for.
+    """
+    try:
+        yield
+    except OSError as e:
+        raise ValueError(f"{flag} {path}: cannot write it ({e.strerror or e})") from None

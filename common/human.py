@@ -18,6 +18,7 @@ pygame.key.get_pressed(), which that driver does not feed.
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -30,6 +31,7 @@ from common.collection import StopCollection, Turn, action_distance
 WINDOW_SIDE = 512  # pixels of the world view: large enough to drive by
 PANEL_WIDTH = 224  # the policy's image and the status beside it
 TAKEOVER_KEYS = ("space",)
+WAIT_SLICE = 0.05  # seconds: the longest the window goes unanswered while it keeps a slow pace
 
 
 @dataclass
@@ -129,7 +131,7 @@ class TeachingWindow(gym.Wrapper):
             raise WindowError(f"--expert: cannot open a window ({e})") from None
         pygame.display.set_caption("Teach the policy: hold space to take over")
         self.font = pygame.font.Font(None, 22)
-        self.clock = pygame.time.Clock()
+        self.waited_until = time.monotonic()
 
     def begin(self, iteration: int) -> None:
         """Start the collection of `iteration` afresh: no key held, its counts from zero.
@@ -162,12 +164,25 @@ class TeachingWindow(gym.Wrapper):
         self._poll()
         while self.paused and not self.quit:
             self._draw()
-            self.clock.tick(30)
+            self._wait(1 / 30)
             self._poll()
         self.driver = "person" if self.controls.taking_over else "student"
         self._draw()
-        self.clock.tick(self.fps)
+        if self.fps:
+            self._wait(1 / self.fps)
         return np.asarray(self.teaching.steer(self.controls, info, self.action_space.high), dtype=np.float32)
+
+    def _wait(self, seconds: float) -> None:
+        """Keep the pace: wait until `seconds` after the last wait ended, answering the window as it goes.
+
+        The wait is cut into short sleeps, each followed by a look at the window's events, so that a
+        close button, Esc, Ctrl-C or SIGTERM acts within one of them however slow the pace.
+        """
+        deadline = self.waited_until + seconds
+        while not self.quit and (left := deadline - time.monotonic()) > 0:
+            time.sleep(min(left, WAIT_SLICE))
+            self._poll()
+        self.waited_until = max(deadline, time.monotonic()) if not self.quit else time.monotonic()
 
     def _poll(self) -> None:
         pg = self.pygame

@@ -14,7 +14,7 @@ import torch
 from common.checkpoint import CheckpointError, load_policy
 from common.cli import SEED_LIMIT, arg, check_choices, check_range, run_script
 from common.env_pool import EnvPool
-from common.fileio import atomic_write_bytes, check_writable
+from common.fileio import atomic_write_bytes, check_writable, output_of
 from common.plots import plot_error_curves
 from common.process import acting_threads
 from common.rollout import Actor, evaluate, expert_actor, policy_actor, resolve_device, run_episode, summarize
@@ -210,14 +210,18 @@ def play(
         lines, result["breakdown"] = breakdown.report()
         print("\n".join(lines))
     if cfg.json:
-        atomic_write_bytes(cfg.json, (json.dumps(result, indent=2) + "\n").encode())
+        with output_of("--json", cfg.json):
+            atomic_write_bytes(cfg.json, (json.dumps(result, indent=2) + "\n").encode())
     if cfg.plot:
-        plot_error_curves(episodes, cfg.plot, title=f"{task.name}: {label}", threshold=task.success_distance)
+        with output_of("--plot", cfg.plot):
+            plot_error_curves(episodes, cfg.plot, title=f"{task.name}: {label}", threshold=task.success_distance)
     if cfg.video:
         import imageio.v3 as iio
 
         frames = np.stack([f for ep in episodes for f in ep.frames])
-        atomic_write_bytes(cfg.video, iio.imwrite("<bytes>", frames, extension=".gif", duration=40, loop=0))
+        gif = iio.imwrite("<bytes>", frames, extension=".gif", duration=40, loop=0)
+        with output_of("--video", cfg.video):
+            atomic_write_bytes(cfg.video, gif)
     return result
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,12 +38,30 @@ class Episode:
     at_end: dict[str, bool] = field(default_factory=dict)
 
 
+DEVICES = re.compile(r"auto|cpu|cuda(:[0-9]+)?")
+
+
+def check_device(name: str) -> None:
+    """Raise ValueError naming --device unless `name` is a device this project runs on, on any machine."""
+    if not DEVICES.fullmatch(name):
+        raise ValueError(f"--device must be auto, cpu, cuda or cuda:N, got {name!r}")
+
+
 def resolve_device(name: str) -> torch.device:
-    """'auto' is CUDA when available, else the CPU."""
+    """'auto' is CUDA when available, else the CPU; a CUDA device must exist on this machine.
+
+    Raises:
+        ValueError: naming --device, for a name check_device refuses or a CUDA device this machine lacks.
+    """
+    check_device(name)
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"--device {name}: CUDA is not available on this machine")
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ValueError(f"--device {name}: CUDA is not available on this machine")
+        index, count = int(name.partition(":")[2] or 0), torch.cuda.device_count()
+        if index >= count:
+            raise ValueError(f"--device {name}: this machine has {count} CUDA device(s), numbered from 0")
     return torch.device(name)
 
 

@@ -140,9 +140,12 @@ def differing_setting(saved: dict[str, Any], cfg: Any) -> str | None:
     apart. --demos counts by content, in the identity, not by its path.
     """
     for name, value in asdict(cfg).items():
-        if name in RESUME_MAY_CHANGE + PATH_SETTINGS + ("demos",):
+        if name in RESUME_MAY_CHANGE + PATH_SETTINGS:
             continue
-        if saved.get(name, added_default(type(cfg), name)) != value:
+        used = saved.get(name, added_default(type(cfg), name))
+        if name == "demos":  # whether there are any here; which ones, the identity compares
+            used, value = bool(used), bool(value)
+        if used != value:
             return name
     return None
 
@@ -197,6 +200,15 @@ def resume_reads(models_dir: Path, data_dir: Path) -> list[Path]:
     return list(dict.fromkeys([*(models_dir / name for name in names), *shards]))
 
 
+def missing_folders(*folders: Path) -> list[Path]:
+    """The folders that creating `folders` would create, their parents included, each before its sub-folders."""
+    missing: dict[Path, None] = {}
+    for folder in folders:
+        absolute = Path(os.path.abspath(folder))
+        missing |= dict.fromkeys(reversed([p for p in (absolute, *absolute.parents) if not p.exists()]))
+    return list(missing)
+
+
 def _metrics_line(row: dict[str, Any]) -> str:
     return json.dumps(row) + "\n"
 
@@ -229,7 +241,7 @@ class RunFiles:
 
         A command that fails here leaves no folder behind that it created.
         """
-        created = [d for d in dict.fromkeys((self.models_dir, self.data_dir)) if not d.exists()]
+        created = missing_folders(self.models_dir, self.data_dir)
         try:
             for folder in (self.models_dir, self.data_dir):
                 folder.mkdir(parents=True, exist_ok=True)

@@ -167,8 +167,10 @@ def test_without_a_results_file_there_are_no_tasks_yet(tmp_path):
     assert report.read_results(tmp_path / "results.json") == {"tasks": {}}
 
 
-def test_each_task_is_measured_once():
-    assert run.Config(tasks="path2d,franka_pick,path2d").task_names == ["path2d", "franka_pick"]
+def test_each_task_is_named_once():
+    assert run.Config(tasks="path2d,franka_pick").task_names == ["path2d", "franka_pick"]
+    with pytest.raises(ValueError, match="--tasks names path2d more than once"):
+        run.Config(tasks="path2d,franka_pick,path2d")
 
 
 @pytest.mark.parametrize("text", ["{not json", '{"config": [], "completed_iterations": "2"}'])
@@ -228,7 +230,7 @@ def test_a_comparison_refuses_what_it_cannot_compare_before_training(tmp_path, a
 
 
 def test_a_comparison_has_methods_it_knows_and_the_benchmark_has_no_comparison_options():
-    with pytest.raises(ValueError, match="--methods must name some of bc, dagger_blend"):
+    with pytest.raises(ValueError, match="--methods: 'dagger' is none of bc, dagger_blend"):
         run.Config(tasks="path2d", methods="bc,dagger")
     with pytest.raises(ValueError, match="--push, --curves and --json are for a comparison"):
         run.Config(tasks="path2d", push=0.1)
@@ -243,4 +245,4 @@ def test_a_comparison_has_methods_it_knows_and_the_benchmark_has_no_comparison_o
     franka = load_task("franka_pick")
     assert franka.config()().num_envs == 1  # the Franka validates beside training, a benchmark run in itself
     assert run.base_config(franka, run.Config(tasks="franka_pick")).num_envs == 0
-    assert run.Config(tasks="path2d", methods="bc,dagger_gated,bc").method_names == ["bc", "dagger_gated"]
+    assert run.Config(tasks="path2d", methods="bc,dagger_gated").method_names == ["bc", "dagger_gated"]
