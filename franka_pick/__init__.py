@@ -2,4 +2,4 @@
 
 import gymnasium as gym
 
-gym.register(id="FrankaPick-v0", entry_point="franka_pick.env:FrankaPickEnv")
+gym.register(id="FrankaPick-v0", entry_point="franka_pick.task:make_env")

@@ -21,11 +21,12 @@ if not __package__:  # run as a file: import the project from the repository roo
 
 from dataclasses import dataclass
 
-from common.cli import arg, new_default
+from common.cli import arg, check_range, new_default
 from common.dagger import DaggerConfig, dagger_main
 from common.task import TaskKwargs
-from franka_pick.env import GOAL_MODES, MAX_STEPS, SUCCESS_MODES, VARIANTS
-from franka_pick.task import TASK
+from franka_pick.env import GOAL_MODES, MAX_STEPS, SUCCESS_MODES
+from franka_pick.stack import MAX_CUBES
+from franka_pick.task import TASK, VARIANTS
 
 
 @dataclass
@@ -59,8 +60,12 @@ class Config(DaggerConfig):
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")
     variant: str = arg(
-        "pick", "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal", choices=VARIANTS
+        "pick",
+        "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal; stack: a tower of --cubes cubes "
+        "on the goal, in the order of their shades (see franka_pick/stack.py)",
+        choices=VARIANTS,
     )
+    cubes: int = arg(3, f"--variant stack: how many cubes the tower has, 1 to {MAX_CUBES}")
     goal_mode: str = arg(
         "fixed",
         "fixed: the goal at (0.2, 0); random: a new goal on the table each episode (pick only)",
@@ -83,6 +88,16 @@ class Config(DaggerConfig):
             raise ValueError(f"--obj-range must be in [0, 0.2] metres, got {self.obj_range}")
         if self.distance_threshold <= 0:
             raise ValueError(f"--distance-threshold must be positive, got {self.distance_threshold}")
+        check_range(self, 1, MAX_CUBES, "cubes")
+
+    def ineffective_settings(self) -> dict[str, str]:
+        """DaggerConfig's, and the variant's: --cubes is the stack's, which has a criterion of its own."""
+        ineffective = super().ineffective_settings()
+        if self.variant == "stack":
+            ineffective["success"] = "has no effect with --variant stack: a tower must stand complete, let go"
+        else:
+            ineffective["cubes"] = "is for --variant stack"
+        return ineffective
 
     def task_kwargs(self) -> TaskKwargs:
         """The env's image size, start range, success radius and criterion, variant, goal mode; the CNN's image size."""
@@ -93,6 +108,7 @@ class Config(DaggerConfig):
             "variant": self.variant,
             "goal_mode": self.goal_mode,
             "success": self.success,
+            **({"cubes": self.cubes} if self.variant == "stack" else {}),
         }
         return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size})
 

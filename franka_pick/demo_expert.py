@@ -4,6 +4,7 @@ python -m franka_pick.demo_expert --episodes 200 --seed 0 --json expert.json
 python franka_pick/demo_expert.py --episodes 15   # the same, run as a file
 python -m franka_pick.demo_expert --variant sort --episodes 200 --seed 0
 python -m franka_pick.demo_expert --success placed --episodes 200 --seed 0   # put down and let go
+python -m franka_pick.demo_expert --variant stack --cubes 3 --episodes 200 --breakdown   # a tower of 3
 """
 
 from __future__ import annotations
@@ -35,7 +36,12 @@ class Config(DemoConfig):
     variant: str = new_default(TrainConfig, "variant", "pick")
     goal_mode: str = new_default(TrainConfig, "goal_mode", "fixed")
     success: str = new_default(TrainConfig, "success", "near")
+    cubes: int = new_default(TrainConfig, "cubes", 3)
     push: float = new_default(ReplayConfig, "push", 0.0)
+
+    def ineffective_settings(self) -> dict[str, str]:
+        """--cubes is for the stack variant alone."""
+        return {} if self.variant == "stack" else {"cubes": "is for --variant stack"}
 
     def label(self) -> str:
         return "FSM expert"
@@ -47,6 +53,7 @@ class Config(DemoConfig):
             "goal_mode": self.goal_mode,
             "success": self.success,
             "push": self.push,
+            **({"cubes": self.cubes} if self.variant == "stack" else {}),
         }
 
 

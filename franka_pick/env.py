@@ -387,9 +387,7 @@ class FrankaPickEnv(gym.Env):
             self.sim = PyBullet(render_mode="human" if render_mode == "human" else "rgb_array", renderer="Tiny")
         self.render_mode = render_mode
         self.robot = LowPolyPanda(self.sim, block_gripper=False, base_position=np.array(ROBOT_BASE), control_type="ee")
-        self.scene = PickScene(
-            self.sim, obj_range=obj_range, distance_threshold=distance_threshold, variant=variant, goal_mode=goal_mode
-        )
+        self.scene = self._make_scene(obj_range, distance_threshold, variant, goal_mode)
         # getCameraImage's arguments, computed once per camera.
         self._views = {
             name: (cam.view_matrix(), cam.projection_matrix(), cam.light_direction())
@@ -403,6 +401,12 @@ class FrankaPickEnv(gym.Env):
         self.action_space = self.robot.action_space
         self._steps = 0
         self._placed_steps = 0  # consecutive steps the cube has lain placed (see _placed)
+
+    def _make_scene(self, obj_range: float, distance_threshold: float, variant: str, goal_mode: str) -> Task:
+        """The scene's bodies and goals (a variant with other bodies builds its own)."""
+        return PickScene(
+            self.sim, obj_range=obj_range, distance_threshold=distance_threshold, variant=variant, goal_mode=goal_mode
+        )
 
     @property
     def distance_threshold(self) -> float:

@@ -70,6 +70,11 @@ class FSMExpert:
             radius: a cube put down at full speed slid up to 2 cm after it was let go.
         max_speed: largest norm of the move command (dx, dy, dz) elsewhere; the command is
             (target - ee) / MAX_EE_STEP scaled down to it.
+        slow_radius: how close to the goal a held cube moves at place_speed (m); None: the
+            success radius. A tower's spot is smaller than the zone the cube must slow down in.
+        place_align_tolerance: horizontal offset of a carried cube from the goal below which it is
+            lowered onto it (m); None: align_tolerance. A cube lowered off its spot onto another
+            would drag it along.
     """
 
     object_size: float = OBJECT_SIZE
@@ -84,6 +89,8 @@ class FSMExpert:
     place_tolerance: float = 0.025
     place_speed: float = 0.3
     max_speed: float = 1.0
+    slow_radius: float | None = None
+    place_align_tolerance: float | None = None
 
     def phase(self, info: dict[str, Any]) -> Phase:
         """The phase at the state described by `info`."""
@@ -110,13 +117,14 @@ class FSMExpert:
                 target = ee.copy()
         elif phase is Phase.MOVE_TO_GOAL:
             # Held cube: the offset of the cube from the fingers is kept, so the cube goes where aimed.
-            target, gripper = self._approach(goal, obj, self.carry_height) + (ee - obj), -1.0
-            if np.linalg.norm(obj - goal) < self.distance_threshold:
+            align = self.align_tolerance if self.place_align_tolerance is None else self.place_align_tolerance
+            target, gripper = self._approach(goal, obj, self.carry_height, align) + (ee - obj), -1.0
+            if np.linalg.norm(obj - goal) < (self.slow_radius or self.distance_threshold):
                 limit = self.place_speed
         elif phase is Phase.GRAB_OBJECT:
             target, gripper = obj, -1.0
         else:
-            target, gripper = self._approach(obj, ee, self.hover_height), 1.0
+            target, gripper = self._approach(obj, ee, self.hover_height, self.align_tolerance), 1.0
             if float(info["fingers"]) < self.open_width:
                 # Closed fingers would land on the cube: stay above it until they are open.
                 target[2] = max(target[2], obj[2] + self.hover_height)
@@ -127,20 +135,22 @@ class FSMExpert:
         return np.append(move, gripper).astype(np.float32)
 
     def _lowered(self, obj: np.ndarray, goal: np.ndarray) -> bool:
-        """Whether a held cube is down on the table near the goal's centre, ready to be let go."""
-        return bool(
-            obj[2] - self.object_size / 2 < self.place_height
-            and np.linalg.norm(obj[:2] - goal[:2]) < self.place_tolerance
-        )
+        """Whether a held cube is down near the goal's centre, ready to be let go.
 
-    def _approach(self, destination: np.ndarray, current: np.ndarray, height: float) -> np.ndarray:
+        Down: its centre within place_height of the goal's, which is a cube's resting height on
+        the table or, for the stack variant, on the tower.
+        """
+        return bool(obj[2] - goal[2] < self.place_height and np.linalg.norm(obj[:2] - goal[:2]) < self.place_tolerance)
+
+    def _approach(self, destination: np.ndarray, current: np.ndarray, height: float, align: float) -> np.ndarray:
         """Where to aim `current` to reach `destination` from above: over it, then down once aligned.
 
         Args:
             destination: the point to reach.
             current: the point being moved (the fingers' centre or the held cube).
             height: the largest height above `destination` at which to travel.
+            align: the horizontal offset below which `current` goes all the way down.
         """
         offset = float(np.linalg.norm(destination[:2] - current[:2]))
-        lift = min(height, self.descent_slope * max(0.0, offset - self.align_tolerance))
+        lift = min(height, self.descent_slope * max(0.0, offset - align))
         return np.array([destination[0], destination[1], destination[2] + lift])

@@ -14,12 +14,34 @@ from common.human import Controls, Teaching
 from common.rollout import Episode
 from common.task import Task
 from franka_pick.env import OBJECT_SIZE, PLACED_HEIGHT_TOLERANCE, FrankaPickEnv
+from franka_pick.env import VARIANTS as PICK_VARIANTS
 from franka_pick.expert import FSMExpert
 from franka_pick.model import build_policy
+from franka_pick.stack import FrankaStackEnv, StackExpert
+
+VARIANTS = (*PICK_VARIANTS, "stack")
 
 
-def make_expert(env: FrankaPickEnv, **kwargs: Any) -> FSMExpert:
-    """The FSM expert, with the env's success radius."""
+def make_env(variant: str = "pick", cubes: int | None = None, **kwargs: Any) -> FrankaPickEnv:
+    """The env of a variant: FrankaPickEnv, or FrankaStackEnv with `cubes` cubes (3 by default) for "stack".
+
+    Args:
+        variant: one of VARIANTS.
+        cubes: the stack variant's number of cubes; the other variants take none.
+        kwargs: FrankaPickEnv's other settings.
+    """
+    if variant == "stack":
+        return FrankaStackEnv(cubes=3 if cubes is None else cubes, **kwargs)
+    if cubes is not None:
+        raise ValueError(f"cubes is for the stack variant, not {variant!r}")
+    return FrankaPickEnv(variant=variant, **kwargs)
+
+
+def make_expert(env: gym.Env, **kwargs: Any) -> FSMExpert | StackExpert:
+    """The FSM expert with the env's success radius, or the stack expert for the stack variant."""
+    env = env.unwrapped
+    if isinstance(env, FrankaStackEnv):
+        return StackExpert(**kwargs)
     return FSMExpert(distance_threshold=env.distance_threshold, **kwargs)
 
 
@@ -210,9 +232,44 @@ class FailureBreakdown:
         return lines, summary
 
 
+class StackBreakdown:
+    """The stack's common.task.Breakdown: failed episodes by how many cubes stood, the cube to move and its phase.
+
+    The phase is the stack expert's at the episode's last state: what it would have been doing.
+    """
+
+    def __init__(self, env: FrankaStackEnv) -> None:
+        self.env = Watch(env)
+        self.expert = StackExpert()
+        self.failed: dict[str, list[int]] = {}
+        self.towers: Counter[int] = Counter()
+
+    def record(self, episode: Any) -> None:
+        info = self.env.info
+        self.towers[int(info["stacked"])] += 1
+        if not episode.success:
+            doing = "clearing it away" if info["clearing"] else self.expert.phase(info).value
+            kind = f"{info['stacked']} stacked, cube {info['cube']}: {doing}"
+            self.failed.setdefault(kind, []).append(episode.seed)
+
+    def report(self) -> tuple[list[str], dict[str, Any]]:
+        kinds = sorted(self.failed.items(), key=lambda item: -len(item[1]))
+        lines = ["cubes stacked at the end: " + ", ".join(f"{n}: {c}" for n, c in sorted(self.towers.items()))]
+        for kind, seeds in kinds:
+            shown = ", ".join(map(str, seeds[:10])) + (", ..." if len(seeds) > 10 else "")
+            lines.append(f"failed, {kind}: {len(seeds)} (seeds {shown})")
+        summary = {"stacked": dict(sorted(self.towers.items())), "failures": dict(kinds)}
+        return lines, summary
+
+
+def breakdown(env: FrankaPickEnv) -> FailureBreakdown | StackBreakdown:
+    """How the failed episodes of `env`'s variant ended."""
+    return StackBreakdown(env) if isinstance(env, FrankaStackEnv) else FailureBreakdown(env)
+
+
 TASK = Task(
     name="franka_pick",
-    make_env=FrankaPickEnv,
+    make_env=make_env,
     make_expert=make_expert,
     make_policy=build_policy,
     final_error=lambda info: info["distance"],
@@ -222,5 +279,5 @@ TASK = Task(
     teaching=TEACHING,
     flags=("grasp",),
     speed_reference=stock_env,
-    breakdown=FailureBreakdown,
+    breakdown=breakdown,
 )

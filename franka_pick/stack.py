@@ -1,0 +1,350 @@
+"""The stack variant: build a tower of N cubes on the goal square, in the order their shades give.
+
+Cube 0 goes on the square, cube k on cube k - 1. The cubes have distinct grays in the policy's
+image, so which cube comes next, and which are already stacked, can be read off it. Which cube
+the robot should move now, and where to, is read off the true state at every step, as the pick
+expert reads its phase, so that it holds on states a student produced:
+
+- a cube in the fingers stays the one moved: to the tower if it is the next one, else back to
+  where it started;
+- otherwise a loose cube that lies where the next cube must go (a toppled tower, a cube put on
+  the wrong one) is cleared away to its start first;
+- otherwise the next cube, the first one not in place, goes on top of the tower.
+
+`info` carries that cube as "object" and where it goes as "goal", so the pick expert's phases
+(common to both variants: franka_pick/expert.py) carry it; `StackExpert` adds what a tower needs
+around them: rise off the tower before the next cube, and lift a cube clear of the others before
+carrying it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from franka_pick.env import (
+    DEFAULT_GOAL,
+    GOAL_RGBA,
+    MAX_EE_STEP,
+    OBJECT_SIZE,
+    PLACED_MAX_SPEED,
+    PLACED_MIN_FINGERS,
+    PLACED_STEPS,
+    Camera,
+    FrankaPickEnv,
+    p,
+)
+from franka_pick.expert import FSMExpert, Phase
+
+from panda_gym.envs.core import Task  # isort: skip  (franka_pick.env imports it first, quieting PyBullet)
+
+MAX_CUBES = 3
+# Each cube's centre within this of the one below it, horizontally: a third of a cube's width.
+STACK_TOLERANCE = OBJECT_SIZE / 3
+# ... and within this of its level's height, OBJECT_SIZE / 2 + k OBJECT_SIZE: a cube resting on
+# another, not tipped onto an edge nor held above it.
+LEVEL_TOLERANCE = 0.005
+# Starts: centres this far apart at least, so that open fingers (8 cm) descend between them, and
+# this far behind the goal's centre along x: the hand spans about 20 cm along y, and reaching for a
+# cube closer to a tower two cubes high it struck the tower.
+MIN_CUBE_SPACING = 0.09
+MIN_START_BEHIND_GOAL = 0.09
+DISTANCE_THRESHOLD = 0.05  # the goal square's half width, as the pick variant's success radius
+# Grays of the cubes in the policy's image, in their order: between the fingers' (about 33), the
+# goal's (75), the arm's and the table's (210).
+CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (1.0, 0.6, 0.0, 1.0))
+# The policy's camera for a tower: from the front left, above the robot's side. From the pick
+# variant's camera, beyond the goal, the hand over the tower is close to the lens and hides the
+# loose cubes behind it, which tell what comes next; from here the tower, the loose cubes and the
+# fingers stay in view (docs/franka_stack_views.png).
+STACK_CAMERA = Camera(target=(0.1, 0.0, 0.05), distance=0.5, yaw=-30.0, pitch=-40.0, fov=45.0)
+# Episode limits by the number of cubes: more than twice the expert's slowest episode.
+MAX_STEPS = {1: 80, 2: 160, 3: 240}
+# The pick variant's cube mass; twice PyBullet's default friction, so that a cube lowered onto
+# another does not slide off it (lighter cubes, 0.3 kg, swung in the fingers and failed more often).
+CUBE_MASS = 1.0
+CUBE_FRICTION = 1.0
+
+
+def level_height(level: int) -> float:
+    """The height of the centre of a cube resting at `level` of the tower (0: on the table)."""
+    return OBJECT_SIZE / 2 + level * OBJECT_SIZE
+
+
+def tower_height(cubes: np.ndarray, goal: np.ndarray, radius: float) -> int:
+    """How many cubes, in order, stand stacked: cube 0 on the square, cube k on cube k - 1.
+
+    Args:
+        cubes: (N, 3) the cubes' centres, in their order.
+        goal: the goal square's centre.
+        radius: how far from the square's centre cube 0 may stand.
+    """
+    below = np.asarray(goal, dtype=np.float64)[:2]
+    for k, cube in enumerate(cubes):
+        tolerance = radius if k == 0 else STACK_TOLERANCE
+        if np.linalg.norm(cube[:2] - below) >= tolerance or abs(cube[2] - level_height(k)) >= LEVEL_TOLERANCE:
+            return k
+        below = cube[:2]
+    return len(cubes)
+
+
+class Move(NamedTuple):
+    """The cube to move now and where its centre goes."""
+
+    cube: int
+    target: np.ndarray
+    clearing: bool  # the cube is in the way or in the fingers out of turn: it goes back to its start
+
+
+def next_move(cubes: np.ndarray, starts: np.ndarray, goal: np.ndarray, radius: float, held: int | None) -> Move:
+    """The cube to move at this state and where to (the rule in the module's docstring).
+
+    Args:
+        cubes: (N, 3) the cubes' centres.
+        starts: (N, 3) where each cube started.
+        goal: the goal square's centre.
+        radius: the square's success radius, for cube 0.
+        held: the cube in the fingers, if one is.
+    """
+    k = tower_height(cubes, goal, radius)
+
+    def spot(level: int) -> np.ndarray:
+        below = np.asarray(goal, dtype=np.float64)[:2] if level == 0 else cubes[level - 1][:2]
+        return np.array([below[0], below[1], level_height(level)])
+
+    if held is not None:
+        # The next cube, or the one just put on top and still in the fingers (to be let go).
+        if held in (k, k - 1):
+            return Move(held, spot(held), False)
+        return Move(held, starts[held].copy(), True)
+    if k == len(cubes):  # built: the top cube, where it stands
+        return Move(k - 1, spot(k - 1), False)
+    target = spot(k)
+    for j in range(k + 1, len(cubes)):
+        if np.linalg.norm(cubes[j][:2] - target[:2]) < OBJECT_SIZE * 1.5 and cubes[j][2] < target[2] + OBJECT_SIZE:
+            return Move(j, starts[j].copy(), True)
+    return Move(k, target, False)
+
+
+class StackScene(Task):
+    """N cubes at seeded, non-overlapping starts and the goal square (a panda-gym Task).
+
+    Args:
+        sim: the simulation.
+        cubes: how many, 1 to MAX_CUBES.
+        obj_range: the cubes start at 0 <= x <= obj_range, -obj_range <= y <= obj_range.
+        distance_threshold: the goal square's half width: cube 0 must stand within it of its centre.
+    """
+
+    def __init__(self, sim: Any, cubes: int, obj_range: float, distance_threshold: float) -> None:
+        super().__init__(sim)
+        if not 1 <= cubes <= MAX_CUBES:
+            raise ValueError(f"cubes must be in [1, {MAX_CUBES}], got {cubes}")
+        self.cubes, self.obj_range, self.distance_threshold = cubes, float(obj_range), float(distance_threshold)
+        self.goal = np.array(DEFAULT_GOAL, dtype=np.float64)
+        self.starts = np.zeros((cubes, 3))
+        with self.sim.no_rendering():
+            self.sim.create_plane(z_offset=-0.4)
+            self.sim.create_table(length=1.1, width=0.7, height=0.4, x_offset=-0.3)
+            half = np.array([self.distance_threshold, self.distance_threshold, 0.001])
+            goal_square = np.array([self.goal[0], self.goal[1], 0.001])
+            self.sim.create_box("goal_marker", half, 0.0, goal_square, rgba_color=np.array(GOAL_RGBA), ghost=True)
+        client = self.sim.physics_client
+        box = {"shapeType": p.GEOM_BOX, "halfExtents": np.full(3, OBJECT_SIZE / 2)}
+        self._shapes = [
+            {
+                "baseVisualShapeIndex": client.createVisualShape(rgbaColor=rgba, specularColor=(0, 0, 0), **box),
+                "baseCollisionShapeIndex": client.createCollisionShape(**box),
+            }
+            for rgba in CUBE_RGBA[:cubes]
+        ]
+
+    def reset(self, object_xy: Any = None, shape: Any = None) -> None:
+        """Put every cube at rest at a new start (new bodies, as PickScene does, for the same reason)."""
+        client = self.sim.physics_client
+        self.starts = self._draw_starts()
+        for k, start in enumerate(self.starts):
+            name = cube_name(k)
+            if name in self.sim._bodies_idx:
+                client.removeBody(self.sim._bodies_idx[name])
+            body = client.createMultiBody(baseMass=CUBE_MASS, basePosition=start, **self._shapes[k])
+            client.changeDynamics(body, -1, lateralFriction=CUBE_FRICTION, spinningFriction=0.001)
+            self.sim._bodies_idx[name] = body
+
+    def _draw_starts(self) -> np.ndarray:
+        """N starts in the range, MIN_CUBE_SPACING apart and MIN_START_BEHIND_GOAL behind the goal, drawn in turn."""
+        starts: list[np.ndarray] = []
+        high = (min(self.obj_range, self.goal[0] - MIN_START_BEHIND_GOAL), self.obj_range)
+        while len(starts) < self.cubes:
+            xy = self.np_random.uniform((0.0, -self.obj_range), high)
+            if all(np.linalg.norm(xy - s[:2]) >= MIN_CUBE_SPACING for s in starts):
+                starts.append(np.array([xy[0], xy[1], level_height(0)]))
+        return np.array(starts)
+
+    def positions(self) -> np.ndarray:
+        """(N, 3) the cubes' centres, in their order."""
+        return np.array([self.sim.get_base_position(cube_name(k)) for k in range(self.cubes)])
+
+    def get_obs(self) -> np.ndarray:
+        return self.positions().ravel()
+
+    def get_achieved_goal(self) -> np.ndarray:
+        return self.positions()[-1]
+
+    def is_success(self, achieved_goal: Any, desired_goal: Any, info: dict[str, Any] | None = None) -> np.ndarray:
+        """Unused: the env decides success from the whole tower (FrankaStackEnv._placed)."""
+        return np.array(False)
+
+    def compute_reward(self, achieved_goal: Any, desired_goal: Any, info: dict[str, Any] | None = None) -> np.ndarray:
+        return np.array(-1.0, dtype=np.float32)
+
+
+def cube_name(k: int) -> str:
+    """The body name of cube k."""
+    return f"cube_{k}"
+
+
+class FrankaStackEnv(FrankaPickEnv):
+    """Stack N cubes into a tower on the goal square, seen through the pick variant's camera.
+
+    Success: all N cubes stacked (tower_height), every cube slower than PLACED_MAX_SPEED, touched
+    by no link of the robot, the fingers open wider than PLACED_MIN_FINGERS, for PLACED_STEPS
+    consecutive steps: a tower still held, or still rocking, is no success, and neither is a pile.
+
+    Args:
+        cubes: how many cubes, 1 to MAX_CUBES.
+        max_steps: steps before the episode is truncated; None: MAX_STEPS of the number of cubes.
+        kwargs: FrankaPickEnv's image_size, obj_range, distance_threshold, render_mode, render_size,
+            camera (by default STACK_CAMERA), render_view and push.
+    """
+
+    def __init__(self, cubes: int = 3, max_steps: int | None = None, **kwargs: Any) -> None:
+        if not 1 <= cubes <= MAX_CUBES:
+            raise ValueError(f"cubes must be in [1, {MAX_CUBES}], got {cubes}")
+        self.cubes = int(cubes)
+        kwargs.setdefault("camera", STACK_CAMERA)
+        super().__init__(max_steps=MAX_STEPS[self.cubes] if max_steps is None else max_steps, **kwargs)
+
+    def _make_scene(self, obj_range: float, distance_threshold: float, variant: str, goal_mode: str) -> StackScene:
+        if goal_mode != "fixed":
+            raise ValueError("the stack variant's goal is fixed")
+        return StackScene(self.sim, self.cubes, obj_range, distance_threshold)
+
+    def _touching(self, body: int) -> tuple[bool, bool]:
+        """Whether the robot touches `body` at all, and with both fingers."""
+        client, robot = self.sim.physics_client, self.sim._bodies_idx["panda"]
+        fingers = [
+            bool(client.getContactPoints(bodyA=robot, bodyB=body, linkIndexA=int(f)))
+            for f in self.robot.fingers_indices
+        ]
+        return bool(client.getContactPoints(bodyA=robot, bodyB=body)), all(fingers)
+
+    def _bodies(self) -> list[int]:
+        return [self.sim._bodies_idx[cube_name(k)] for k in range(self.cubes)]
+
+    def _placed(self) -> bool:
+        """Whether the tower stands complete, at rest and let go, at this step."""
+        client = self.sim.physics_client
+        cubes = self.scene.positions()
+        return bool(
+            tower_height(cubes, self.scene.goal, self.distance_threshold) == self.cubes
+            and all(np.linalg.norm(client.getBaseVelocity(b)[0]) < PLACED_MAX_SPEED for b in self._bodies())
+            and self.robot.get_fingers_width() > PLACED_MIN_FINGERS
+            and not any(self._touching(b)[0] for b in self._bodies())
+        )
+
+    def _info(self, placed: bool) -> dict[str, Any]:
+        """The true state: every cube, the cube to move now as "object" and where it goes as "goal"."""
+        cubes = self.scene.positions()
+        grasps = [self._touching(b)[1] for b in self._bodies()]
+        ee = self.robot.get_ee_position()
+        # Fingers closed on the top of the tower may touch the cube below too: the held one is the nearest.
+        reach = [np.linalg.norm(cubes[k] - ee) if grasps[k] else np.inf for k in range(self.cubes)]
+        nearest = int(np.argmin(reach))
+        held = nearest if reach[nearest] < OBJECT_SIZE else None
+        move = next_move(cubes, self.scene.starts, self.scene.goal, self.distance_threshold, held)
+        return {
+            "ee": ee,
+            "fingers": float(self.robot.get_fingers_width()),
+            "object": cubes[move.cube],
+            "goal": move.target,
+            "distance": float(np.linalg.norm(cubes[move.cube] - move.target)),
+            "grasp": grasps[move.cube],
+            "shape": "cube",
+            "placed": placed,
+            "success": self._placed_steps >= PLACED_STEPS,
+            "cubes": cubes,
+            "cube": move.cube,
+            "clearing": move.clearing,
+            "stacked": tower_height(cubes, self.scene.goal, self.distance_threshold),
+        }
+
+
+class StackPhase(Enum):
+    """What the stack expert does around the pick expert's phases."""
+
+    CLEAR_TOWER = "clear_tower"  # rise off the tower before going for the next cube
+    LIFT = "lift"  # lift the cube in the fingers clear of the others before carrying it
+
+
+@dataclass(frozen=True)
+class StackExpert:
+    """The pick FSM on the cube `info` names, with a tower's precision, and two moves of its own.
+
+    Args:
+        pick: the pick-and-place FSM, tuned to put a cube within STACK_TOLERANCE of its spot.
+        clearance: how far above the tallest cube (other than the one held) a carried cube, or
+            the fingers leaving the tower, keep their lowest point before moving sideways (m).
+        tower_radius: horizontal distance from the tower within which the fingers rise before
+            going elsewhere (m).
+    """
+
+    pick: FSMExpert = field(default_factory=lambda: FSMExpert(distance_threshold=DISTANCE_THRESHOLD))
+    stack: FSMExpert = field(
+        default_factory=lambda: FSMExpert(
+            distance_threshold=STACK_TOLERANCE,
+            place_tolerance=0.008,
+            slow_radius=0.05,
+            place_align_tolerance=0.005,
+            open_width=0.075,
+        )
+    )
+    clearance: float = 0.015
+    tower_radius: float = 0.06
+
+    def fsm(self, info: dict[str, Any]) -> FSMExpert:
+        """The FSM for this move: the precise one onto a cube, the pick one onto the square or back to a start."""
+        onto_cube = not info["clearing"] and info["goal"][2] > level_height(0) + LEVEL_TOLERANCE
+        return self.stack if onto_cube else self.pick
+
+    def phase(self, info: dict[str, Any]) -> Phase | StackPhase:
+        """The phase at the state described by `info`."""
+        return self._own_phase(info) or self.fsm(info).phase(info)
+
+    def __call__(self, info: dict[str, Any]) -> np.ndarray:
+        """The action (dx, dy, dz, gripper) at the state described by `info` (float32, shape (4,))."""
+        own = self._own_phase(info)
+        if own is None:
+            return self.fsm(info)(info)
+        gripper = -1.0 if own is StackPhase.LIFT else 1.0  # keep the cube, or keep the fingers open
+        return np.array([0.0, 0.0, self.pick.max_speed, gripper], dtype=np.float32)
+
+    def _own_phase(self, info: dict[str, Any]) -> StackPhase | None:
+        ee, cube = np.asarray(info["ee"], dtype=np.float64), int(info["cube"])
+        cubes = np.asarray(info["cubes"], dtype=np.float64)
+        others = np.delete(cubes, cube, axis=0)
+        top = max((c[2] + OBJECT_SIZE / 2 for c in others), default=0.0)
+        pick_phase = self.fsm(info).phase(info)
+        far = np.linalg.norm(np.asarray(info["object"])[:2] - np.asarray(info["goal"])[:2]) > self.tower_radius
+        if pick_phase is Phase.MOVE_TO_GOAL and far and info["object"][2] - OBJECT_SIZE / 2 < top + self.clearance:
+            return StackPhase.LIFT
+        if pick_phase is Phase.MOVE_TO_OBJECT and info["stacked"] and not info["grasp"]:
+            tower = cubes[info["stacked"] - 1]
+            beside = np.linalg.norm(ee[:2] - tower[:2]) < self.tower_radius
+            going_elsewhere = np.linalg.norm(ee[:2] - np.asarray(info["object"])[:2]) > self.tower_radius
+            if beside and going_elsewhere and ee[2] < tower[2] + OBJECT_SIZE / 2 + self.clearance + MAX_EE_STEP:
+                return StackPhase.CLEAR_TOWER
+        return None
