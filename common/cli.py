@@ -103,7 +103,16 @@ class Stopped(KeyboardInterrupt):
     """SIGTERM or SIGHUP: the run stops as it does on Ctrl-C."""
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
 def _stop(signum: int, frame: Any) -> None:
+    """Stop the program, once: a second signal while it winds down (a runner's and a person's) is ignored,
+    so that it cannot interrupt the clean-up with a traceback."""
+    for other in STOP_SIGNALS:
+        signal.signal(other, signal.SIG_IGN)
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
     raise Stopped(signal.Signals(signum).name)
 
 
@@ -112,8 +121,7 @@ def guarded(main: Callable[[], None], errors: tuple[type[BaseException], ...], p
 
     Ctrl-C, SIGTERM and SIGHUP stop it the same way, with one line. An OSError names its file.
     """
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    for signum in (signal.SIGTERM, signal.SIGHUP):
+    for signum in STOP_SIGNALS:
         signal.signal(signum, _stop)
     try:
         main()

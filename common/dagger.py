@@ -138,7 +138,9 @@ class DaggerConfig(CollectionSettings):
             ineffective["rollin_labels"] = "has no effect without a roll-in (--rollin-steps)"
         if self.beta_base == 1:  # beta is 1 at every iteration, under every schedule: the expert always acts
             never = "has no effect when beta is 1 at every iteration (--beta-base 1): the expert always acts"
-            for name in ("mixing", "gate_threshold", "gate_hold", *(("rollin_steps",) if self.rollin_labels else ())):
+            # A gate turned off (0) is what behaviour cloning means on a task whose default has one.
+            gate = ("gate_threshold", "gate_hold") if self.gate_threshold else ()
+            for name in ("mixing", *gate, *(("rollin_steps",) if self.rollin_labels else ())):
                 ineffective.setdefault(name, never)
         return ineffective
 

@@ -322,6 +322,18 @@ def test_a_setting_without_effect_is_refused_when_given(capsys, config, flags, m
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("task", ["path2d", "franka_pick"])
+def test_every_benchmark_method_trains_from_its_command_line(task):
+    from bench.jobs import command_flags
+    from bench.run import METHODS
+    from common.task import load_task
+
+    config = load_task(task).config()
+    for changes in METHODS.values():
+        cfg = dataclasses.replace(config(), **changes)
+        assert _parse(config, *command_flags(cfg)) == cfg
+
+
 def test_a_default_without_effect_stays_silent():
     # The Franka's default gate does nothing when the expert always acts: a BC run by hand.
     assert _parse(FrankaConfig, "--beta-base", "1").gate_threshold == 0.5
@@ -329,6 +341,8 @@ def test_a_default_without_effect_stays_silent():
     assert _parse(Path2dConfig, "--gate-hold", "5").gate_hold == 5
     assert _parse(Path2dConfig, "--beta-base", "1", "--no-rollin-labels", "--rollin-steps", "5").rollin_steps == 5
     assert _parse(Path2dConfig, "--gate-threshold", "0.5", "--gate-hold", "3").gate_hold == 3
+    # Behaviour cloning on the Franka as the benchmark writes it: its default gate turned off.
+    assert _parse(FrankaConfig, "--beta-base", "1", "--gate-threshold", "0").gate_threshold == 0
 
 
 @pytest.mark.parametrize(
@@ -358,6 +372,25 @@ def test_sigterm_stops_a_slowly_paced_person_at_once(tmp_path):
         assert proc.wait(timeout=30) == 2
         assert time.monotonic() - sent < 5
         assert proc.stderr.read().strip().endswith("error: stopped by SIGTERM")
+    finally:
+        proc.kill()
+
+
+def test_a_second_signal_while_the_run_winds_down_adds_no_traceback(tmp_path):
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy", "OMP_NUM_THREADS": "1"}
+    dirs = ["--models-dir", str(tmp_path / "m"), "--data-dir", str(tmp_path / "d")]
+    command = [sys.executable, "-m", "path2d.dagger_path2d", *map(str, TINY), "--iterations", "3", *dirs, "--verbose"]
+    proc = subprocess.Popen(command, cwd=ROOT, env=env, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    try:
+        for line in proc.stderr:
+            if line.startswith("iteration 2: train"):
+                break
+        for _ in range(5):  # a runner's SIGTERM, then a person's, while the first one is handled
+            proc.send_signal(signal.SIGTERM)
+            time.sleep(0.01)
+        assert proc.wait(timeout=30) == 2
+        rest = proc.stderr.read()
+        assert "Traceback" not in rest and rest.strip().endswith("error: stopped by SIGTERM"), rest
     finally:
         proc.kill()
 
