@@ -52,7 +52,7 @@ LEVEL_TOLERANCE = 0.005
 # cube closer to a tower two cubes high it struck the tower.
 MIN_CUBE_SPACING = 0.09
 MIN_START_BEHIND_GOAL = 0.09
-DISTANCE_THRESHOLD = 0.05  # the goal square's half width, as the pick variant's success radius
+DISTANCE_THRESHOLD = 0.05  # the goal square's half width by default, as the pick variant's success radius
 # Grays of the cubes in the policy's image, in their order: between the fingers' (about 33), the
 # goal's (75), the arm's and the table's (210).
 CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (1.0, 0.6, 0.0, 1.0))
@@ -61,8 +61,10 @@ CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (1.0, 0.6, 0.0, 1.0)
 # loose cubes behind it, which tell what comes next; from here the tower, the loose cubes and the
 # fingers stay in view (docs/franka_stack_views.png).
 STACK_CAMERA = Camera(target=(0.1, 0.0, 0.05), distance=0.5, yaw=-30.0, pitch=-40.0, fov=45.0)
-# Episode limits by the number of cubes: more than twice the expert's slowest episode.
-MAX_STEPS = {1: 80, 2: 160, 3: 240}
+# Episode limits by the number of cubes: at least twice the expert's slowest successful episode
+# over the test seeds and 200 more (python -m franka_pick.demo_expert --variant stack --cubes N
+# --episodes 200, --seed 0 and --seed 200; docs/USAGE.md, "The tower").
+MAX_STEPS = {1: 80, 2: 280, 3: 450}
 # The pick variant's cube mass; twice PyBullet's default friction, so that a cube lowered onto
 # another does not slide off it (lighter cubes, 0.3 kg, swung in the fingers and failed more often).
 CUBE_MASS = 1.0

@@ -41,7 +41,7 @@ def make_expert(env: gym.Env, **kwargs: Any) -> FSMExpert | StackExpert:
     """The FSM expert with the env's success radius, or the stack expert for the stack variant."""
     env = env.unwrapped
     if isinstance(env, FrankaStackEnv):
-        return StackExpert(**kwargs)
+        return StackExpert(pick=FSMExpert(distance_threshold=env.distance_threshold), **kwargs)
     return FSMExpert(distance_threshold=env.distance_threshold, **kwargs)
 
 
@@ -240,7 +240,7 @@ class StackBreakdown:
 
     def __init__(self, env: FrankaStackEnv) -> None:
         self.env = Watch(env)
-        self.expert = StackExpert()
+        self.expert = make_expert(env)
         self.failed: dict[str, list[int]] = {}
         self.towers: Counter[int] = Counter()
 

@@ -180,20 +180,24 @@ def test_bench_task_names_are_checked_in_one_line(tmp_path, tasks, message):
 # -- 3. A resume agrees with the saved run on every setting that shaped its files ---------------------
 
 
-def _other_value(config, name, demos):
-    """Another valid value of setting `name` than `config`'s."""
-    field = config.__dataclass_fields__[name]
-    value, choices = getattr(config, name), field.metadata.get("choices")
+def _other_config(config, name, demos):
+    """`config` with setting `name` changed to another valid value."""
+    value, choices = getattr(config, name), config.__dataclass_fields__[name].metadata.get("choices")
     if name == "demos":
-        return str(demos)
-    if choices:
-        return next(c for c in choices if c != value)
-    if isinstance(value, bool):
-        return not value
-    if isinstance(value, int):
-        return value + 1
-    if isinstance(value, float):
-        return value / 2 if value else 0.5
+        others = [str(demos)]
+    elif choices:
+        others = [c for c in choices if c != value]
+    elif isinstance(value, bool):
+        others = [not value]
+    elif isinstance(value, int):
+        others = [value + 1, value - 1]
+    else:
+        others = [value / 2 if value else 0.5]
+    for other in others:
+        try:
+            return dataclasses.replace(config, resume=True, **{name: other})
+        except ValueError:  # out of its range: the next candidate
+            continue
     raise AssertionError(f"no other value for {name}")
 
 
@@ -210,8 +214,7 @@ def test_a_resume_is_refused_naming_any_setting_that_differs_from_the_saved_run(
     shaping = [f.name for f in dataclasses.fields(config) if f.name not in RESUME_MAY_CHANGE + PATH_SETTINGS]
     assert "demos" in shaping and "seed" in shaping
     for name in shaping:
-        changed = dataclasses.replace(base, resume=True, **{name: _other_value(base, name, demos)})
-        files = RunFiles(task, changed)
+        files = RunFiles(task, _other_config(base, name, demos))
         with pytest.raises(ResumeError, match=f"--{name.replace('_', '-')} is "):
             files.open()
     files = RunFiles(task, dataclasses.replace(base, resume=True))
