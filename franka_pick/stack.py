@@ -61,12 +61,11 @@ CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (1.0, 0.6, 0.0, 1.0)
 # loose cubes behind it, which tell what comes next; from here the tower, the loose cubes and the
 # fingers stay in view (docs/franka_stack_views.png).
 STACK_CAMERA = Camera(target=(0.1, 0.0, 0.05), distance=0.5, yaw=-30.0, pitch=-40.0, fov=45.0)
-# Episode limits by the number of cubes: at least twice the expert's slowest successful episode
-# over the test seeds and 200 more (python -m franka_pick.demo_expert --variant stack --cubes N
-# --episodes 200, --seed 0 and --seed 200; docs/USAGE.md, "The tower").
+# Episode limits by the number of cubes: at least twice the 95th percentile of the expert's
+# successful episodes, so that a student has time to recover (docs/RESULTS.md, "A tower of cubes").
 MAX_STEPS = {1: 80, 2: 280, 3: 450}
-# The pick variant's cube mass; twice PyBullet's default friction, so that a cube lowered onto
-# another does not slide off it (lighter cubes, 0.3 kg, swung in the fingers and failed more often).
+# The pick variant's cube mass (lighter cubes swayed more in the fingers); twice PyBullet's default
+# friction, so that a cube lowered onto another does not slide off it.
 CUBE_MASS = 1.0
 CUBE_FRICTION = 1.0
 
