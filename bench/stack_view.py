@@ -28,7 +28,7 @@ import numpy as np
 from common.cli import arg, check_range, guarded, parse_config
 from common.fileio import atomic_write_bytes, check_writable, output_of
 from common.image import to_grayscale
-from franka_pick.env import Camera, p
+from franka_pick.env import Camera
 from franka_pick.stack import MAX_CUBES, FrankaStackEnv
 from franka_pick.task import make_env, make_expert
 
@@ -57,19 +57,8 @@ def body_grays(env: FrankaStackEnv, seeds: int) -> dict[str, np.ndarray]:
     for seed in range(seeds):
         env.reset(seed=seed)
         names = {uid: name for name, uid in env.sim._bodies_idx.items()}  # the cubes are new bodies each episode
-        view, projection, light = env._views["policy"]
-        size = env.image_size
-        _, _, rgba, _, mask = env.sim.physics_client.getCameraImage(
-            size,
-            size,
-            viewMatrix=view,
-            projectionMatrix=projection,
-            lightDirection=light,
-            shadow=0,
-            renderer=p.ER_TINY_RENDERER,
-        )
-        gray = to_grayscale(np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[..., :3])[0]
-        mask = np.asarray(mask).reshape(size, size)
+        rgb, mask = env.camera_image(env.image_size, bodies=True)
+        gray = to_grayscale(rgb)[0]
         for uid in np.unique(mask[mask >= 0]):
             pixels.setdefault(names.get(int(uid), str(uid)), []).extend(gray[mask == uid].tolist())
     return {name: np.percentile(values, (5, 50, 95)) for name, values in sorted(pixels.items())}

@@ -515,19 +515,29 @@ class FrankaPickEnv(gym.Env):
 
     def _camera_image(self, size: int, view: str = "policy") -> np.ndarray:
         """The RGB image (size, size, 3) of the policy's camera or of the overview camera."""
+        return self.camera_image(size, view)[0]
+
+    def camera_image(
+        self, size: int, view: str = "policy", bodies: bool = False
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The RGB image (size, size, 3) of a camera and, if `bodies`, the body id each pixel shows (-1: none).
+
+        Without shadows, and without the body mask unless asked for: both cost render time and
+        the observation needs neither.
+        """
         view_matrix, projection, light = self._views[view]
-        # No shadows and no segmentation mask: both cost render time and the observation needs neither.
-        _, _, rgba, _, _ = self.sim.physics_client.getCameraImage(
+        _, _, rgba, _, mask = self.sim.physics_client.getCameraImage(
             size,
             size,
             viewMatrix=view_matrix,
             projectionMatrix=projection,
             lightDirection=light,
             shadow=0,
-            flags=p.ER_NO_SEGMENTATION_MASK,
+            flags=0 if bodies else p.ER_NO_SEGMENTATION_MASK,
             renderer=p.ER_TINY_RENDERER,
         )
-        return np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[..., :3]
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[..., :3]
+        return rgb, np.asarray(mask).reshape(size, size) if bodies else None
 
     def close(self) -> None:
         self.sim.close()
