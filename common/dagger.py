@@ -46,7 +46,7 @@ from common.run_files import (
     identifying_settings,
 )
 from common.task import Expert, Task, TaskKwargs
-from common.train import PRECISIONS, train_policy, trainable, validation_mask
+from common.train import MIN_FIRST_SAMPLES, PRECISIONS, train_policy, trainable, validation_mask
 from common.validation import BackgroundValidator, Trained, Validator
 
 if TYPE_CHECKING:
@@ -107,8 +107,7 @@ class DaggerConfig(CollectionSettings):
         check_choices(self)
         self.check_collection()
         check_range(self, 1, 100_000, "iterations", "val_episodes")
-        # Training holds out every VALIDATION_EVERY-th sample from the first: one sample leaves none to train on.
-        check_range(self, 2, 100_000, "steps_per_iter")
+        check_range(self, MIN_FIRST_SAMPLES, 100_000, "steps_per_iter")
         check_range(self, 0, 64, "num_envs")
         check_range(self, 1, 4096, "batch_size")
         check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
@@ -386,8 +385,10 @@ def demonstrations(path: str, task: Task, env: gym.Env) -> Collected:
         path, task.name, env.observation_space.shape, space.shape[0], action_bounds=(space.low, space.high)
     )
     images, labels = shard["images"], shard["actions"]
-    if len(images) < 2:  # as --steps-per-iter: training holds out the first sample
-        raise DatasetError(f"{path}: {len(images)} demonstration(s); iteration 1 needs 2 or more to train on")
+    if len(images) < MIN_FIRST_SAMPLES:
+        raise DatasetError(
+            f"{path}: {len(images)} demonstration(s); iteration 1 needs {MIN_FIRST_SAMPLES} or more to train on"
+        )
     return Collected(images, labels, expert_share=1.0, env_steps=0, takeovers=0, phases={}, stopped=False)
 
 

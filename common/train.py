@@ -13,6 +13,8 @@ from common.cli import progress_bar
 from common.dataset import AggregatedDataset
 
 VALIDATION_EVERY = 10  # sample k of D is held out for validation when k % 10 == 0
+# Sample 0 is held out, so the first iteration needs a second one to train on.
+MIN_FIRST_SAMPLES = 2
 # fp32: every training pass in float32, the reference. bf16: the forward and backward passes of
 # training in bfloat16 autocast (weights, Adam's state and the loss stay float32), the policy and
 # its inputs channels-last and Adam fused, the layout and the optimizer that suit those kernels.
