@@ -53,9 +53,10 @@ LEVEL_TOLERANCE = 0.005
 MIN_CUBE_SPACING = 0.09
 MIN_START_BEHIND_GOAL = 0.09
 DISTANCE_THRESHOLD = 0.05  # the goal square's half width by default, as the pick variant's success radius
-# Grays of the cubes in the policy's image, in their order: between the fingers' (about 33), the
-# goal's (75), the arm's and the table's (210).
-CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (1.0, 0.6, 0.0, 1.0))
+# Green, dark blue and yellow: three grays in the policy's image that stay apart from each other,
+# from the hand's, the goal's and the table's (python -m bench.stack_view prints them). An orange
+# third cube was as gray as the green one at its edges.
+CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (0.95, 0.85, 0.2, 1.0))
 # The policy's camera for a tower: from the front left, above the robot's side. From the pick
 # variant's camera, beyond the goal, the hand over the tower is close to the lens and hides the
 # loose cubes behind it, which tell what comes next; from here the tower, the loose cubes and the
