@@ -14,9 +14,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from common.dagger import DaggerConfig, run_dagger
+from common.dagger import run_dagger
 from common.fileio import atomic_write_bytes
-from common.run_files import PATH_SETTINGS, RESUME_MAY_CHANGE, read_manifest, run_identity, same_run, saved_rows
+from common.identity import PATH_SETTINGS, RESUME_MAY_CHANGE, run_identity, same_run
+from common.run_files import read_manifest, saved_rows
+from common.settings import DaggerConfig
 from common.task import Task
 
 # Config fields that neither the data nor the weights depend on, nor the run's length: results.json leaves them out.

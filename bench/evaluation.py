@@ -27,8 +27,8 @@ from bench.probes import Probe
 from common.checkpoint import load_policy
 from common.native_output import redirected_output
 from common.process import torch_threads
-from common.rollout import Episode, evaluate, expert_actor, policy_actor, resolve_device
-from common.task import load_task
+from common.rollout import evaluate, expert_actor, policy_actor, resolve_device
+from common.task import Episode, load_task
 
 
 @dataclass(frozen=True)

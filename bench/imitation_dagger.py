@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from common.cli import arg, guarded, parse_config
-from common.dagger import COLLECTION_SEED
+from common.collection import COLLECTION_SEED
 from common.rollout import evaluate, policy_actor
 from path2d.dagger_path2d import Config as Path2DConfig
 from path2d.task import TASK

@@ -31,7 +31,7 @@ from tqdm import tqdm
 
 from bench import cache
 from common.cli import parse_config
-from common.dagger import DaggerConfig
+from common.settings import DaggerConfig
 from common.task import ROOT, load_task
 
 POLL_SECONDS = 0.5
@@ -238,13 +238,7 @@ def train_locally(jobs: list[Job], progress: Progress, parallel: int, threads: i
             running.add(process)
         progress.start(job, done)
         start = time.monotonic()
-        while True:
-            try:
-                process.wait(POLL_SECONDS)
-                break
-            except subprocess.TimeoutExpired:
-                progress.advance(job, cache.progress(job.cfg)[1])
-        progress.advance(job, cache.progress(job.cfg)[1])
+        _follow(process, job, progress)
         with lock:
             running.discard(process)
         if process.returncode == 0:
@@ -266,6 +260,17 @@ def train_locally(jobs: list[Job], progress: Progress, parallel: int, threads: i
                 stopping.set()
                 for process in running:
                     process.terminate()
+
+
+def _follow(process: subprocess.Popen, job: Job, progress: Progress) -> None:
+    """Wait for a job's training command to end, reporting its iterations as they complete."""
+    while True:
+        try:
+            process.wait(POLL_SECONDS)
+            break
+        except subprocess.TimeoutExpired:
+            progress.advance(job, cache.progress(job.cfg)[1])
+    progress.advance(job, cache.progress(job.cfg)[1])
 
 
 def changed_settings(base: DaggerConfig, flags: str, option: str, prog: str, seeds_flag: str) -> dict[str, Any]:

@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 
 from bench.stats import wilson_interval
-from common.rollout import Actor, Episode, summarize
-from common.task import Expert
+from common.rollout import Actor, summarize
+from common.task import Episode, Expert
 
 
 @dataclass

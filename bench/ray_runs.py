@@ -169,6 +169,27 @@ def _connect(address: str, threads: int, tasks: set[str]) -> None:
     )
 
 
+def _start(job: Job, progress: Progress) -> _Active:
+    """A job about to train its next iteration; one whose folder holds another run's files, or none, starts anew."""
+    same, done = cache.progress(job.cfg)
+    if not same:
+        for sub in ("models", "data"):
+            if (job.folder / sub).exists():
+                shutil.rmtree(job.folder / sub)
+    progress.start(job, done)
+    return _Active(job, done, done)
+
+
+def _outcome(ref: Any, active: _Active) -> tuple[Any, str | None]:
+    """What the Ray task `ref` returned for `active` (its files kept), and why it failed, or None."""
+    try:
+        outcome = ray.get(ref)
+    except ray.exceptions.RayError as e:  # its worker or node died, every try
+        return None, _one_line(e)
+    active.keep(outcome)
+    return outcome, outcome.error
+
+
 def run_on_ray(jobs: list[Job], progress: Progress, address: str, threads: int) -> list[Failure]:
     """Train the jobs on a Ray cluster, one task per iteration; a bench.jobs `Runner`.
 
@@ -192,24 +213,11 @@ def run_on_ray(jobs: list[Job], progress: Progress, address: str, threads: int) 
 
         while waiting or running:
             while waiting and len(running) < _room(threads, _gpus(waiting[0])):
-                job = waiting.pop(0)
-                same, done = cache.progress(job.cfg)
-                if not same:  # another run's files, or none: it starts anew
-                    for sub in ("models", "data"):
-                        if (job.folder / sub).exists():
-                            shutil.rmtree(job.folder / sub)
-                progress.start(job, done)
-                submit(_Active(job, done, done))
+                submit(_start(waiting.pop(0), progress))
             ready, _ = ray.wait(list(running), num_returns=1, timeout=POLL_SECONDS)
             for ref in ready:
                 active = running.pop(ref)
-                try:
-                    outcome = ray.get(ref)
-                except ray.exceptions.RayError as e:  # its worker or node died, every try
-                    reason = _one_line(e)
-                else:
-                    active.keep(outcome)
-                    reason = outcome.error
+                outcome, reason = _outcome(ref, active)
                 if reason is None:
                     active.done += 1
                     active.seconds += outcome.seconds

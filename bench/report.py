@@ -92,55 +92,65 @@ def summary(results: dict[str, Any]) -> str:
     """
     lines = []
     for name, t in results["tasks"].items():
-        m, grasps = t["methods"], "grasps" in t["methods"]["expert"]
-        extra = "grasps  early rel." if grasps else "collisions  time to goal"
-        lines += [
-            f"\n{name}: {t['test_seeds'][1] + 1} test episodes (seeds {t['test_seeds'][0]}-{t['test_seeds'][1]})",
-            f"{'driver':<14} {'successes per seed':<24} {'rate mean +- std':<18} {'pooled Wilson 95%':<18} "
-            f"{'final err':>9}  {extra}",
-        ]
-        for method, r in m.items():
-            per_seed = r.get("seeds", [r])
-            counts = " ".join(f"{s['successes']}/{s['episodes']}" for s in per_seed)
-            low, high = r["pooled_wilson95"] if "seeds" in r else r["wilson95"]
-            err = r["mean_final_error_mean"] if "seeds" in r else r["mean_final_error"]
-            if grasps:
-                tail = f"{sum(s['grasps'] for s in per_seed):>6}  {sum(s['early_releases'] for s in per_seed):>10}"
-            else:
-                times = [s["mean_time_to_goal"] for s in per_seed if s["mean_time_to_goal"] is not None]
-                time_to_goal = f"{statistics.fmean(times):.1f}" if times else "-"
-                tail = f"{sum(s['collisions'] for s in per_seed):>10}  {time_to_goal:>12}"
-            lines.append(f"{method:<14} {counts:<24} {_rate(r):<18} [{low:.3f}, {high:.3f}]    {err:>9.3f}  {tail}")
+        lines += _method_lines(name, t)
         for method, v in t["dagger_vs_bc"].items():
             verdict = {None: "one seed: spread unknown", True: "inside the noise", False: "exceeds the seed spread"}
             spread = "-" if v["seed_spread"] is None else f"{v['seed_spread']:.3f}"
             lines.append(f"{method} - bc: {v['difference']:+.3f} (seed spread {spread}): {verdict[v['inside_noise']]}")
         lines.append("beta sweep, best.pth: " + ", ".join(f"b={s['beta_base']:g} {_rate(s)}" for s in t["beta_sweep"]))
-        curved = [method for method in m if method in t["curves"]]
-        for method in curved:
+        for method in (method for method in t["methods"] if method in t["curves"]):
             points = (
                 f"{r['expert_labels']}: {r['success_rate']:.2f}, {r['mse_expert_states']:.3g}/{r['mse_own_states']:.3g}"
                 for r in t["curves"][method]
             )
             lines.append(f"{method} by iteration (labels: success, MSE expert's / own states): " + ", ".join(points))
-        c = t["costs"]
-        warm, scratch = c["train_seconds_warm_start"], c["train_seconds_retrain"]
-        walls = [_wall_time(r) for r in c["default_runs"] if r["wall_seconds"] is not None]
-        lines += [
-            f"training s/iteration, warm start: {warm[0]['train_seconds']:.1f} -> {warm[-1]['train_seconds']:.1f}; "
-            f"retrain {c['retrain_epochs']} epochs: {scratch[0]['train_seconds']:.1f} -> "
-            f"{scratch[-1]['train_seconds']:.1f} (D: {warm[0]['dataset_samples']} -> {warm[-1]['dataset_samples']})",
-            f"bytes per sample: {c['bytes_per_sample']:,.0f} (the report's two RGB frames: "
-            f"{c['report_bytes_per_sample']:,})",
-            "wall time of the default runs: " + (", ".join(walls) or "not recorded"),
-        ]
-        if "steps_per_second" in c:
-            s = c["steps_per_second"]
-            lines.append(
-                f"env steps/s with an image every step: stock {s['stock']:.1f}, ours {s['ours']:.1f} "
-                f"({s['ours'] / s['stock']:.1f}x)"
-            )
+        lines += _cost_lines(t["costs"])
     return "\n".join(lines)
+
+
+def _method_lines(name: str, t: dict[str, Any]) -> list[str]:
+    """A task's table of test successes per driver, with the task's own counts (grasps, or collisions)."""
+    m, grasps = t["methods"], "grasps" in t["methods"]["expert"]
+    extra = "grasps  early rel." if grasps else "collisions  time to goal"
+    lines = [
+        f"\n{name}: {t['test_seeds'][1] + 1} test episodes (seeds {t['test_seeds'][0]}-{t['test_seeds'][1]})",
+        f"{'driver':<14} {'successes per seed':<24} {'rate mean +- std':<18} {'pooled Wilson 95%':<18} "
+        f"{'final err':>9}  {extra}",
+    ]
+    for method, r in m.items():
+        per_seed = r.get("seeds", [r])
+        counts = " ".join(f"{s['successes']}/{s['episodes']}" for s in per_seed)
+        low, high = r["pooled_wilson95"] if "seeds" in r else r["wilson95"]
+        err = r["mean_final_error_mean"] if "seeds" in r else r["mean_final_error"]
+        if grasps:
+            tail = f"{sum(s['grasps'] for s in per_seed):>6}  {sum(s['early_releases'] for s in per_seed):>10}"
+        else:
+            times = [s["mean_time_to_goal"] for s in per_seed if s["mean_time_to_goal"] is not None]
+            time_to_goal = f"{statistics.fmean(times):.1f}" if times else "-"
+            tail = f"{sum(s['collisions'] for s in per_seed):>10}  {time_to_goal:>12}"
+        lines.append(f"{method:<14} {counts:<24} {_rate(r):<18} [{low:.3f}, {high:.3f}]    {err:>9.3f}  {tail}")
+    return lines
+
+
+def _cost_lines(c: dict[str, Any]) -> list[str]:
+    """A task's costs: training time per iteration, bytes per sample, wall times, env speed."""
+    warm, scratch = c["train_seconds_warm_start"], c["train_seconds_retrain"]
+    walls = [_wall_time(r) for r in c["default_runs"] if r["wall_seconds"] is not None]
+    lines = [
+        f"training s/iteration, warm start: {warm[0]['train_seconds']:.1f} -> {warm[-1]['train_seconds']:.1f}; "
+        f"retrain {c['retrain_epochs']} epochs: {scratch[0]['train_seconds']:.1f} -> "
+        f"{scratch[-1]['train_seconds']:.1f} (D: {warm[0]['dataset_samples']} -> {warm[-1]['dataset_samples']})",
+        f"bytes per sample: {c['bytes_per_sample']:,.0f} "
+        f"(the report's two RGB frames: {c['report_bytes_per_sample']:,})",
+        "wall time of the default runs: " + (", ".join(walls) or "not recorded"),
+    ]
+    if "steps_per_second" in c:
+        s = c["steps_per_second"]
+        lines.append(
+            f"env steps/s with an image every step: stock {s['stock']:.1f}, ours {s['ours']:.1f} "
+            f"({s['ours'] / s['stock']:.1f}x)"
+        )
+    return lines
 
 
 def readme_table(name: str, entry: dict[str, Any]) -> str:

@@ -116,6 +116,13 @@ def _stop(signum: int, frame: Any) -> None:
     raise Stopped(signal.Signals(signum).name)
 
 
+def quiet_interrupt(module: str) -> None:
+    """In an entry script run as the program (`module` is its __name__), let Ctrl-C end it quietly until
+    `guarded` takes over: its imports take seconds, and a traceback from inside them helps nobody."""
+    if module == "__main__":
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def guarded(main: Callable[[], None], errors: tuple[type[BaseException], ...], prog: str | None = None) -> None:
     """Run `main`; an expected error becomes one line on stderr, `prog: error: ...`, and exit code 2.
 

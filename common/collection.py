@@ -1,195 +1,234 @@
-"""Who acts at each collection step, and which steps are labelled: DAgger's collection schemes.
+"""One iteration's collection: who plays, who labels, and what goes into D.
 
-The report's DAgger lets the beta-mixture of expert and student act (blending their actions;
---mixing switch lets the expert act with probability beta instead) and labels every visited
-state. Its own listed weakness is that a poor early student then rarely reaches the late phases
-of a task (on the Franka: lowering the cube and letting go), so D holds few of those states.
-Two schemes from the literature keep the student's states but still reach every phase:
-
-- the gated expert, the oracle form of HG-DAgger (Kelly et al. 2019), SafeDAgger (Zhang & Cho
-  2017) and EnsembleDAgger (Menda et al. 2019): when the action about to be executed strays from
-  the expert's by more than a threshold, the expert takes over for a few steps, then hands back;
-- expert roll-in: each episode begins with the expert driving for a random number of steps
-  (drawn from the episode's seed), then the mixture drives, so the student's states start from
-  anywhere along the expert's path, as in the roll-in of SEARN-style and AggreVaTe-style learners.
-
-A `Gate` is the one seam: per episode `reset(seed)`, per step `gate(proposed, expert_action)`
-returns a `Turn` saying whether the expert acts instead of the proposed action and whether the
-step is labelled. A person at the keys is another gate of the same shape.
+Whoever acts (the expert, the student, their beta-mixture, or a person), every stored label is
+the expert's action on the stored image's state. Who acts at each step, and which steps are
+labelled, is the gate's to say (common/gates.py).
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
-from typing import NamedTuple, Protocol
+from enum import Enum
+from typing import Any, NamedTuple
 
+import gymnasium as gym
 import numpy as np
+from tqdm import tqdm
 
-from common.cli import arg, check_range
+from common.dataset import DatasetError, load_shard
+from common.gates import Gate, NoGate, StopCollection, Turn, make_gate
+from common.human import PersonGate, ScriptedPerson, TeachingWindow, open_window
+from common.rollout import Actor
+from common.settings import MIN_FIRST_SAMPLES, DaggerConfig, TaskKwargs
+from common.task import Expert, Task
 
-EXPERTS = ("privileged", "human", "scripted")
-MIXING_MODES = ("blend", "switch")
-
-
-class StopCollection(Exception):
-    """Raised by a gate to end a collection early (a person quit); what was labelled so far is kept."""
-
-
-class Turn(NamedTuple):
-    """What happens at one collection step."""
-
-    expert_acts: bool  # the expert's action is executed, not the proposed (beta-mixed) one
-    labelled: bool  # the step's image and the expert's action go into D
-    takes_over: bool = False  # a takeover starts at this step: the gate fired, or a roll-in began
+COLLECTION_SEED = 10_000_000  # collection episodes' seeds are drawn at or above it (see common/dagger.py)
 
 
-class Gate(Protocol):
-    """Decides, step by step, who acts and whether the step is labelled."""
+class Collected(NamedTuple):
+    """What one iteration's collection stored, and how it went."""
 
-    def reset(self, seed: int) -> None:
-        """Start an episode whose env was reset with `seed`."""
-
-    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
-        """The turn at a step where the mixture proposes `proposed` and the expert would take `expert_action`."""
-
-
-class NoGate:
-    """The report's DAgger: the mixture always acts and every step is labelled."""
-
-    def reset(self, seed: int) -> None:
-        pass
-
-    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
-        return Turn(expert_acts=False, labelled=True)
+    images: np.ndarray  # (n, C, H, W) uint8
+    labels: np.ndarray  # (n, A) float32: the expert's action on each image's state
+    expert_share: float  # over the env steps: the expert's weight in the executed action, 1 while it took over
+    env_steps: int  # steps played: n plus any unlabelled ones
+    takeovers: int  # times the gate handed the expert the controls (Turn.takes_over; a roll-in counts once)
+    phases: dict[str, int]  # stored samples per expert phase, for an expert with phase(info); else empty
+    stopped: bool  # the gate ended the collection before `steps` labels (StopCollection)
 
 
-def action_distance(a: np.ndarray, b: np.ndarray, bound: np.ndarray) -> float:
-    """The largest difference of one action component, as a fraction of that component's bound.
+def collect(
+    env: gym.Env,
+    expert: Expert,
+    act: Actor | None,
+    *,
+    beta: float,
+    mixing: str,
+    steps: int,
+    rng: np.random.Generator,
+    noise: float = 0.0,
+    gate: Gate | None = None,
+) -> Collected:
+    """Store `steps` labelled steps of pi_i = beta pi* + (1 - beta) pi_hat, restarting episodes as they end.
 
-    The largest component, not the norm, so that a gripper command of the wrong sign (a
-    difference of 2 bounds) fires the gate as surely as a move in the wrong direction.
-    """
-    return float(np.max(np.abs(np.asarray(a, dtype=np.float64) - b) / bound))
-
-
-class DistanceGate:
-    """The expert takes over for `hold` steps whenever the proposed action is farther than `threshold`.
-
-    Under blend mixing the proposed action is beta a* + (1 - beta) a_hat, so the distance is
-    (1 - beta) times the student's own: a mostly-expert mixture needs a larger error to fire.
-    Under switch mixing it is the student's own distance on the steps the student drew, and 0
-    on the expert's.
+    Whoever acts, each stored label is the expert's action on the stored image's state.
 
     Args:
-        threshold: in units of the action bound (see action_distance), > 0.
-        hold: steps the expert keeps acting once the gate fires, the firing step included.
-        bound: the action space's upper bound per component.
+        env: the task's env.
+        expert: labels every state, and acts with weight (blend) or probability (switch) beta.
+        act: the current policy; never called when beta >= 1 (so None will do there).
+        beta: the expert's weight.
+        mixing: "blend" or "switch".
+        steps: how many labelled steps to store.
+        rng: draws episode seeds, the switch coin and the noise.
+        noise: if > 0, the executed action (never the label) is perturbed by Gaussian noise of
+            this standard deviation relative to the action bound, so that D also holds the states
+            off the expert's path from which it recovers (as in DART, Laskey et al. 2017).
+        gate: decides at each step whether the expert takes over from the mixture and whether
+            the step is labelled (common/gates.py); default: never, and always.
     """
+    gate = gate or NoGate()
+    record = _Record(getattr(expert, "phase", None))
+    obs, info = _reset(env, gate, rng)
+    while len(record.images) < steps:
+        a_star = expert(info)
+        action, w = _mixture(a_star, act, obs, info, beta=beta, mixing=mixing, rng=rng)
+        try:
+            turn = gate(action, a_star)
+        except StopCollection:
+            return record.collected(env, stopped=True)
+        if turn.expert_acts:
+            action, w = a_star, 1.0
+        record.step(turn, obs, a_star, info, w)
+        if noise > 0:
+            action = action + rng.normal(0.0, noise, size=action.shape) * env.action_space.high
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            obs, info = _reset(env, gate, rng)
+    return record.collected(env, stopped=False)
 
-    def __init__(self, threshold: float, hold: int, bound: np.ndarray) -> None:
-        self.threshold, self.hold, self.bound = threshold, hold, np.asarray(bound, dtype=np.float64)
-        self.left = 0  # steps of the current takeover still to come
 
-    def reset(self, seed: int) -> None:
-        self.left = 0
-
-    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
-        fires = self.left == 0 and action_distance(proposed, expert_action, self.bound) > self.threshold
-        if fires:
-            self.left = self.hold
-        if self.left > 0:
-            self.left -= 1
-            return Turn(expert_acts=True, labelled=True, takes_over=fires)
-        return Turn(expert_acts=False, labelled=True)
+def _reset(env: gym.Env, gate: Gate, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, Any]]:
+    """Start a collection episode of a seed drawn from `rng`, telling the gate."""
+    seed = int(rng.integers(COLLECTION_SEED, 2**31 - 1))
+    gate.reset(seed)
+    return env.reset(seed=seed)
 
 
-class RollIn:
-    """The expert drives each episode's first k steps, k uniform in 0..max_steps from the episode's seed; then `then`.
+class _Record:
+    """What a collection stored and played so far.
 
     Args:
-        then: the gate after the roll-in.
-        max_steps: the longest roll-in.
-        labelled: whether the roll-in's steps go into D.
+        phase_of: the expert's phase(info), to count the stored samples per phase; None counts none.
     """
 
-    def __init__(self, then: Gate, max_steps: int, labelled: bool) -> None:
-        self.then, self.max_steps, self.labelled = then, max_steps, labelled
-        self.left = self.length = 0
+    def __init__(self, phase_of: Callable[[dict[str, Any]], Enum] | None) -> None:
+        self.phase_of = phase_of
+        self.images: list[np.ndarray] = []
+        self.labels: list[np.ndarray] = []
+        self.phases: Counter[str] = Counter()
+        self.share, self.played, self.takeovers = 0.0, 0, 0
 
-    def reset(self, seed: int) -> None:
-        # A stream of its own, so the collection's other draws are those of a run without roll-in.
-        self.left = self.length = int(np.random.default_rng([seed, 0x5011]).integers(0, self.max_steps + 1))
-        self.then.reset(seed)
+    def step(self, turn: Turn, obs: np.ndarray, a_star: np.ndarray, info: dict[str, Any], weight: float) -> None:
+        """Take in a step played on `turn`, whose executed action had the expert's weight `weight`."""
+        self.takeovers += turn.takes_over
+        if turn.labelled:
+            self.images.append(obs)
+            self.labels.append(a_star)
+            if self.phase_of is not None:
+                self.phases[self.phase_of(info).value] += 1
+        self.share += weight
+        self.played += 1
 
-    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
-        if self.left > 0:
-            self.left -= 1
-            return Turn(expert_acts=True, labelled=self.labelled, takes_over=self.left == self.length - 1)
-        return self.then(proposed, expert_action)
+    def collected(self, env: gym.Env, stopped: bool) -> Collected:
+        """The collection so far, as arrays of the env's shapes."""
+        shape, width = env.observation_space.shape, env.action_space.shape
+        return Collected(
+            np.stack(self.images) if self.images else np.empty((0, *shape), np.uint8),
+            np.stack(self.labels).astype(np.float32) if self.labels else np.empty((0, *width), np.float32),
+            self.share / max(self.played, 1),
+            self.played,
+            self.takeovers,
+            dict(self.phases),
+            stopped,
+        )
+
+
+def _mixture(
+    a_star: np.ndarray,
+    act: Actor | None,
+    obs: np.ndarray,
+    info: dict[str, Any],
+    *,
+    beta: float,
+    mixing: str,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, float]:
+    """pi_i's action at a state where the expert would take `a_star`, and the expert's weight in it."""
+    if beta >= 1.0:
+        return a_star, 1.0
+    if mixing == "switch":
+        w = float(rng.random() < beta)
+        return (a_star if w else act(obs, info)), w
+    return beta * a_star + (1.0 - beta) * act(obs, info), beta
+
+
+def demonstrations(path: str, task: Task, env: gym.Env) -> Collected:
+    """A shard of `task`'s demonstrations (any run's, e.g. a person's) as one iteration's collection."""
+    space = env.action_space
+    shard = load_shard(
+        path, task.name, env.observation_space.shape, space.shape[0], action_bounds=(space.low, space.high)
+    )
+    images, labels = shard["images"], shard["actions"]
+    if len(images) < MIN_FIRST_SAMPLES:
+        raise DatasetError(
+            f"{path}: {len(images)} demonstration(s); iteration 1 needs {MIN_FIRST_SAMPLES} or more to train on"
+        )
+    return Collected(images, labels, expert_share=1.0, env_steps=0, takeovers=0, phases={}, stopped=False)
 
 
 @dataclass
-class CollectionSettings:
-    """The flags of the collection schemes; at their defaults a run collects as the report's DAgger."""
+class Teacher:
+    """Where a run collects and who labels: the task's expert in the run's env, or a person in a window.
 
-    mixing: str = arg(
-        "blend",
-        "how pi_i acts: blend, a = beta a* + (1-beta) a_hat (the report's); switch, the expert acts with "
-        "probability beta",
-        choices=MIXING_MODES,
-    )
-    explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")
-    gate_threshold: float = arg(
-        0.0,
-        "gated expert: the expert takes over when the action about to be executed differs from its own by more "
-        "than this in some component, in units of that component's bound (0: off; see common/collection.py)",
-    )
-    gate_hold: int = arg(5, "gated expert: steps the expert keeps acting once it takes over")
-    rollin_steps: int = arg(
-        0, "expert roll-in: the expert drives each collection episode's first 0..N steps, N drawn per episode (0: off)"
-    )
-    rollin_labels: bool = arg(True, "expert roll-in: label the roll-in's steps too")
-    expert: str = arg(
-        "privileged",
-        "who labels: the task's privileged expert; a person at the keys in a window, who takes over by "
-        "holding space and labels only the steps they drive (HG-DAgger; common/human.py); or scripted: that "
-        "window driven by a script pressing the keys nearest the expert's action (headless without a display)",
-        choices=EXPERTS,
-    )
-    demos: str = arg(
-        "",
-        "a shard of demonstrations taken as iteration 1's data instead of collecting it, e.g. a person's "
-        "(--expert human --beta-base 1 writes DATA_DIR/iter_001.pkl); its SHA-256, not its path, joins the run's "
-        "identity",
-    )
-    fps: float = arg(
-        10.0, "--expert human or scripted: steps per second of the window, a pace a person can follow (0: unpaced)"
-    )
+    Attributes:
+        env: the env collection plays in.
+        expert: labels each state (a person's keys, for a person).
+        gate: who acts at each step, and which steps are labelled.
+        cfg: the run's settings (mixing, steps per iteration, noise).
+        demos: iteration 1's data, when given as demonstrations (--demos).
+        window: the person's window, if a person teaches.
+    """
 
-    def check_collection(self) -> None:
-        """Raise ValueError naming the flag of a setting out of range, or of schemes that exclude each other."""
-        check_range(self, 0, 1, "explore_noise")
-        check_range(self, 0, 2, "gate_threshold")
-        check_range(self, 1, 10_000, "gate_hold")
-        check_range(self, 0, 10_000, "rollin_steps")
-        check_range(self, 0, 1000, "fps")
-        if self.demos and not Path(self.demos).is_file():
-            raise ValueError(f"--demos: {self.demos} is not a file")
-        if self.expert == "privileged":
-            return
-        # A task's default gate gives way to the person's; any other gate or roll-in is refused.
-        fields = type(self).__dataclass_fields__
-        if any(getattr(self, name) != fields[name].default for name in ("gate_threshold", "rollin_steps")):
-            raise ValueError(f"--expert {self.expert} is its own gate: it excludes --gate-threshold and --rollin-steps")
-        schedule, base = getattr(self, "beta_schedule", "constant"), getattr(self, "beta_base", 0.0)
-        if schedule != "constant" or base not in (0.0, 1.0):
-            raise ValueError(
-                f"--expert {self.expert}: a person drives alone or not at all; use --beta-schedule constant with "
-                "--beta-base 0 (the student drives and the person takes over) or 1 (the person demonstrates)"
-            )
+    env: gym.Env
+    expert: Expert
+    gate: Gate
+    cfg: DaggerConfig
+    demos: Collected | None = None
+    window: TeachingWindow | None = None
 
-    def make_gate(self, bound: np.ndarray) -> Gate:
-        """The gate these settings describe, for an action space with upper bound `bound`."""
-        gate: Gate = DistanceGate(self.gate_threshold, self.gate_hold, bound) if self.gate_threshold else NoGate()
-        return RollIn(gate, self.rollin_steps, self.rollin_labels) if self.rollin_steps else gate
+    def collect(self, iteration: int, act: Actor, beta: float, rng: np.random.Generator) -> Collected:
+        """Iteration `iteration`'s labelled steps: the student `act` and the expert mixed with weight `beta`."""
+        if iteration == 1 and self.demos is not None:
+            return self.demos
+        if self.window is not None:
+            self.window.begin(iteration)
+        cfg = self.cfg
+        return collect(
+            self.env,
+            self.expert,
+            act,
+            beta=beta,
+            mixing=cfg.mixing,
+            steps=cfg.steps_per_iter,
+            rng=rng,
+            noise=cfg.explore_noise,
+            gate=self.gate,
+        )
+
+
+def open_teacher(task: Task, cfg: DaggerConfig, kwargs: TaskKwargs, env: gym.Env, run: contextlib.ExitStack) -> Teacher:
+    """The run's teacher: the task's expert in `env`, or a person's window, closed when `run` ends.
+
+    Demonstrations (--demos) are read here, before any file of the run is written.
+    """
+    demos = demonstrations(cfg.demos, task, env) if cfg.demos else None
+    if cfg.expert == "privileged":
+        expert = task.make_expert(env, **kwargs.expert)
+        return Teacher(env, expert, make_gate(cfg, env.action_space.high), cfg, demos)
+    if task.teaching is None:
+        raise ValueError(f"--expert {cfg.expert}: the task {task.name} declares no keys to teach it with")
+    window = open_window(task.make_env, kwargs.env, task.teaching, cfg.fps, headless=cfg.expert == "scripted")
+    run.callback(window.close)
+    if cfg.expert == "scripted":
+        window.before_step = ScriptedPerson(task.make_expert(window.env, **kwargs.expert))
+    return Teacher(window, window.label, PersonGate(window), cfg, demos, window)
+
+
+def note_person_resume(cfg: DaggerConfig, done: int) -> None:
+    """Say, on a resumed run, that a person's labels make it depend on more than its seed."""
+    if done and cfg.expert != "privileged":
+        tqdm.write("its labels came from a person: the iterations to come depend on them, not on --seed alone")

@@ -14,142 +14,38 @@ from __future__ import annotations
 import contextlib
 import logging
 import time
-from collections import Counter
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 import torch
-from torch import nn
 from tqdm import tqdm
 
-from common.beta import SCHEDULES, beta_schedule
+from common.beta import beta_schedule
 from common.checkpoint import CheckpointError
-from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range, run_script, show_log
-from common.collection import CollectionSettings, Gate, NoGate, StopCollection
-from common.dataset import AggregatedDataset, DatasetError, load_shard
+from common.cli import run_script, show_log
+from common.collection import Collected, open_teacher
+from common.dataset import AggregatedDataset, DatasetError
 from common.env_pool import EnvPool
-from common.fileio import check_folder_writable
-from common.human import PersonGate, ScriptedPerson, TeachingWindow, WindowError, display_problem, open_window
-from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
+from common.human import WindowError, display_problem
+from common.identity import identifying_settings
 from common.plots import plot_learning_curve
 from common.process import acting_threads, keep_heap, release_memory, run_threads, tune_thread
-from common.rollout import Actor, check_device, policy_actor, resolve_device
-from common.run_files import (
-    BEST_FILE,
-    LEARNING_CURVE_FILE,
-    RunFiles,
-    RunLockedError,
-    identifying_settings,
-)
-from common.task import Expert, Task, TaskKwargs
-from common.train import MIN_FIRST_SAMPLES, PRECISIONS, train_policy, trainable, validation_mask
+from common.rollout import policy_actor, resolve_device
+from common.run_files import BEST_FILE, LEARNING_CURVE_FILE, RunFiles, RunLockedError
+from common.settings import DaggerConfig
+from common.task import Task
+from common.train import train_policy, trainable, validation_mask
 from common.validation import BackgroundValidator, Trained, Validator
 
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
 
 VALIDATION_SEED = 1_000_000
-COLLECTION_SEED = 10_000_000
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class DaggerConfig(CollectionSettings):
-    """Settings of a DAgger run that every task shares; each task's script extends it.
-
-    The collection schemes' settings come from CollectionSettings (common/collection.py).
-    """
-
-    iterations: int = arg(18, "DAgger iterations N")
-    steps_per_iter: int = arg(
-        100, "labelled steps T stored per iteration (every step played, unless a gate skips some)"
-    )
-    beta_schedule: str = arg("exponential", "beta_i schedule", choices=SCHEDULES)
-    beta_base: float = arg(0.9, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
-    lr: float = arg(1e-4, "Adam learning rate")
-    train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
-    retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
-    batch_size: int = arg(64, "minibatch size")
-    precision: str = arg(
-        "fp32",
-        "fp32, or bf16: training passes in bfloat16 autocast, channels-last, fused Adam (fast where the CPU "
-        "has bfloat16 instructions, slower where it has not; see common/train.py)",
-        choices=PRECISIONS,
-    )
-    augment_shift: int = arg(0, "translate each training image by up to this many pixels (0: off)")
-    val_episodes: int = arg(50, "validation episodes scored after every iteration")
-    image_size: int = arg(64, "side of the square observation image, pixels")
-    seed: int = arg(0, "seed of collection, initialisation and minibatches")
-    models_dir: str = arg("models/task", "where model_N.pth, best.pth, metrics and the learning curve go")
-    data_dir: str = arg("data/task", "where the aggregated dataset's shards go")
-    device: str = arg("auto", "torch device: auto (cuda when present), cpu, cuda")
-    tensorboard: str = arg(
-        "",
-        "also log every iteration's metrics to TensorBoard in DIR, one sub-folder per run (metrics.jsonl stays)",
-    )
-    num_envs: int = arg(
-        0,
-        "play the validation episodes in this many env processes while the next iteration collects and trains, "
-        "with one torch thread unless OMP_NUM_THREADS says otherwise; 0: in the run's env, before the next "
-        "iteration (see common/env_pool.py)",
-    )
-    overwrite: bool = arg(False, "delete an existing run in models-dir and data-dir first")
-    resume: bool = arg(False, "continue the run in models-dir and data-dir from its last complete iteration")
-    verbose: bool = arg(False, "log the start of each phase of each iteration to stderr")
-
-    def __post_init__(self) -> None:
-        check_finite(self)
-        check_choices(self)
-        self.check_collection()
-        check_range(self, 1, 100_000, "iterations", "val_episodes")
-        check_range(self, MIN_FIRST_SAMPLES, 100_000, "steps_per_iter")
-        check_range(self, 0, 64, "num_envs")
-        check_range(self, 1, 4096, "batch_size")
-        check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
-        check_range(self, 0, 8, "augment_shift")
-        check_range(self, MIN_IMAGE_SIZE, MAX_IMAGE_SIZE, "image_size")
-        check_range(self, 0, SEED_LIMIT - 1, "seed")
-        if self.retrain_epochs == 0 and self.train_steps == 0:
-            raise ValueError("--train-steps must be >= 1 unless --retrain-epochs is set")
-        if not 0 < self.lr <= 1:
-            raise ValueError(f"--lr must be in (0, 1], got {self.lr}")
-        check_device(self.device)
-        beta_schedule(self.beta_schedule, self.beta_base, self.iterations)  # validates both
-        if self.resume and self.overwrite:
-            raise ValueError("--resume and --overwrite exclude each other")
-        if self.tensorboard:
-            check_folder_writable(self.tensorboard, "--tensorboard")
-
-    def ineffective_settings(self) -> dict[str, str]:
-        """The settings that change nothing under the others, and why: the command line must not set them.
-
-        Each would still give the run a new identity for the same samples and weights.
-        """
-        ineffective = {}
-        if not self.gate_threshold:
-            ineffective["gate_hold"] = "has no effect without a gate (--gate-threshold)"
-        if not self.rollin_steps:
-            ineffective["rollin_labels"] = "has no effect without a roll-in (--rollin-steps)"
-        if self.beta_base == 1:  # beta is 1 at every iteration, under every schedule: the expert always acts
-            never = "has no effect when beta is 1 at every iteration (--beta-base 1): the expert always acts"
-            # A gate turned off (0) is what behaviour cloning means on a task whose default has one.
-            gate = ("gate_threshold", "gate_hold") if self.gate_threshold else ()
-            for name in ("mixing", *gate, *(("rollin_steps",) if self.rollin_labels else ())):
-                ineffective.setdefault(name, never)
-        return ineffective
-
-    def task_kwargs(self) -> TaskKwargs:
-        """The keyword arguments of task.make_env, task.make_expert and task.make_policy.
-
-        They are stored in every checkpoint, so that replay rebuilds the same env and policy;
-        each task's Config adds its own settings.
-        """
-        return TaskKwargs(env={"image_size": self.image_size}, expert={}, policy={"image_size": self.image_size})
 
 
 def check_test_episodes(*episodes: int) -> None:
@@ -163,114 +59,6 @@ def iteration_seed(seed: int, iteration: int) -> int:
     return seed * 1_000_003 + iteration
 
 
-class Collected(NamedTuple):
-    """What one iteration's collection stored, and how it went."""
-
-    images: np.ndarray  # (n, C, H, W) uint8
-    labels: np.ndarray  # (n, A) float32: the expert's action on each image's state
-    expert_share: float  # over the env steps: the expert's weight in the executed action, 1 while it took over
-    env_steps: int  # steps played: n plus any unlabelled ones
-    takeovers: int  # times the gate handed the expert the controls (Turn.takes_over; a roll-in counts once)
-    phases: dict[str, int]  # stored samples per expert phase, for an expert with phase(info); else empty
-    stopped: bool  # the gate ended the collection before `steps` labels (StopCollection)
-
-
-def collect(
-    env: gym.Env,
-    expert: Expert,
-    act: Actor | None,
-    *,
-    beta: float,
-    mixing: str,
-    steps: int,
-    rng: np.random.Generator,
-    noise: float = 0.0,
-    gate: Gate | None = None,
-) -> Collected:
-    """Store `steps` labelled steps of pi_i = beta pi* + (1 - beta) pi_hat, restarting episodes as they end.
-
-    Whoever acts, each stored label is the expert's action on the stored image's state.
-
-    Args:
-        env: the task's env.
-        expert: labels every state, and acts with weight (blend) or probability (switch) beta.
-        act: the current policy; never called when beta >= 1 (so None will do there).
-        beta: the expert's weight.
-        mixing: "blend" or "switch".
-        steps: how many labelled steps to store.
-        rng: draws episode seeds, the switch coin and the noise.
-        noise: if > 0, the executed action (never the label) is perturbed by Gaussian noise of
-            this standard deviation relative to the action bound, so that D also holds the states
-            off the expert's path from which it recovers (as in DART, Laskey et al. 2017).
-        gate: decides at each step whether the expert takes over from the mixture and whether
-            the step is labelled (common/collection.py); default: never, and always.
-    """
-    gate = gate or NoGate()
-    phase_of = getattr(expert, "phase", None)
-    images, labels, phases = [], [], Counter()
-    share, played, takeovers = 0.0, 0, 0
-
-    def reset() -> tuple[np.ndarray, dict[str, Any]]:
-        seed = int(rng.integers(COLLECTION_SEED, 2**31 - 1))
-        gate.reset(seed)
-        return env.reset(seed=seed)
-
-    obs, info = reset()
-    stopped = False
-    while len(images) < steps:
-        a_star = expert(info)
-        action, w = _mixture(a_star, act, obs, info, beta=beta, mixing=mixing, rng=rng)
-        try:
-            turn = gate(action, a_star)
-        except StopCollection:
-            stopped = True
-            break
-        if turn.expert_acts:
-            action, w = a_star, 1.0
-        takeovers += turn.takes_over
-        if turn.labelled:
-            images.append(obs)
-            labels.append(a_star)
-            if phase_of is not None:
-                phases[phase_of(info).value] += 1
-        share += w
-        played += 1
-        if noise > 0:
-            action = action + rng.normal(0.0, noise, size=action.shape) * env.action_space.high
-        obs, _, terminated, truncated, info = env.step(action)
-        if terminated or truncated:
-            obs, info = reset()
-    shape, width = env.observation_space.shape, env.action_space.shape
-    return Collected(
-        np.stack(images) if images else np.empty((0, *shape), np.uint8),
-        np.stack(labels).astype(np.float32) if labels else np.empty((0, *width), np.float32),
-        share / max(played, 1),
-        played,
-        takeovers,
-        dict(phases),
-        stopped,
-    )
-
-
-def _mixture(
-    a_star: np.ndarray,
-    act: Actor | None,
-    obs: np.ndarray,
-    info: dict[str, Any],
-    *,
-    beta: float,
-    mixing: str,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, float]:
-    """pi_i's action at a state where the expert would take `a_star`, and the expert's weight in it."""
-    if beta >= 1.0:
-        return a_star, 1.0
-    if mixing == "switch":
-        w = float(rng.random() < beta)
-        return (a_star if w else act(obs, info)), w
-    return beta * a_star + (1.0 - beta) * act(obs, info), beta
-
-
 def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> list[dict[str, Any]]:
     """Run DAgger and return one metrics row per iteration done so far.
 
@@ -281,58 +69,174 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
             that `--resume` continues exactly as if it had not stopped; the learning curve and the
             closing line come when the last iteration is done.
     """
-    device, kwargs = resolve_device(cfg.device), cfg.task_kwargs()
     last = cfg.iterations if stop_after is None else min(stop_after, cfg.iterations)
-    with contextlib.ExitStack() as run:
-        # The env is built before any file is written, so that bad env settings leave nothing behind.
-        env, teacher, files, done, validator, board = _open_run(task, cfg, kwargs, device, run)
-        torch.manual_seed(cfg.seed)
-        run.enter_context(run_threads(env_processes=cfg.num_envs > 0))
-        tune_thread()
-        keep_heap()
-        schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
-        policy = task.make_policy(**kwargs.policy)
-        optimizer = trainable(policy, device, cfg.lr, cfg.precision)
-        dataset = _dataset(task, files, env)
-        rows, best = files.restore(done, policy, optimizer, dataset) if done else ([], 0)
-        stopped = False
-        try:
-            for i in range(done + 1, last + 1):
-                # Every random stream restarts from (seed, i), so a resumed iteration repeats exactly.
-                rng = np.random.default_rng([cfg.seed, i])
-                torch.manual_seed(iteration_seed(cfg.seed, i))
-                generator = torch.Generator().manual_seed(iteration_seed(cfg.seed, i))
-                beta, seconds, cpu_start = schedule(i), {}, time.process_time()
-                with _phase(i, "collect", seconds), acting_threads():
-                    collected = teacher.collect(i, policy_actor(policy, device), beta, rng)
-                    stopped = collected.stopped
-                    if not len(collected.images):  # a person quit before labelling anything in it
-                        for trained in validator.ready(last=True):
-                            best = _save(trained, files, kwargs, rows, best, board)
-                        break
-                    shard_digest = dataset.aggregate(i, collected.images, collected.labels)
-                with _phase(i, "train", seconds):
-                    if cfg.retrain_epochs > 0:  # the report's way: a new policy every iteration
-                        policy = task.make_policy(**kwargs.policy)
-                        optimizer = trainable(policy, device, cfg.lr, cfg.precision)
-                    fit = _train(cfg, policy, optimizer, dataset, generator, device)
-                row = _row(i, beta, collected, dataset, fit, seconds)
-                validator.submit(row, policy, optimizer, shard_digest)
-                row["cpu_seconds"] = time.process_time() - cpu_start  # in the run's env, its validation too
-                for trained in validator.ready(last=i == last or stopped):
-                    best = _save(trained, files, kwargs, rows, best, board)
-                if stopped:
-                    break
-        except BaseException:
-            # Keep each iteration whose validation finished, as validating in the run's env would have
-            # saved it before the next began; only after the iterations before it are saved.
-            for trained in validator.salvage():
-                if len(rows) != trained.iteration - 1:
-                    break
-                best = _save(trained, files, kwargs, rows, best, board)
-            raise
-        _close(task, cfg, files, rows, best, stopped)
-    return rows
+    schedule = beta_schedule(cfg.beta_schedule, cfg.beta_base, cfg.iterations)
+    with DaggerRun(task, cfg) as run:
+        for i in range(run.done + 1, last + 1):
+            beta = schedule(i)
+            rng, generator = iteration_streams(cfg.seed, i)
+            collected = run.collect(i, beta, rng)
+            if not len(collected.images):  # a person quit before labelling anything in it
+                run.save_validated(last=True)
+                break
+            fit = run.train(i, generator)
+            run.validate(i, beta, collected, fit)
+            run.save_validated(last=i == last or collected.stopped)
+            if collected.stopped:
+                break
+        run.report()
+    return run.rows
+
+
+def iteration_streams(seed: int, iteration: int) -> tuple[np.random.Generator, torch.Generator]:
+    """Iteration `iteration`'s random streams: collection's and the minibatches'; torch's global one reseeded.
+
+    Every stream restarts from (seed, iteration), so that a resumed iteration repeats exactly.
+    """
+    torch.manual_seed(iteration_seed(seed, iteration))
+    rng = np.random.default_rng([seed, iteration])
+    return rng, torch.Generator().manual_seed(iteration_seed(seed, iteration))
+
+
+class DaggerRun:
+    """A DAgger run's parts, open from the start of the run to its end, and the iterations it saved.
+
+    Opening it builds the env and the teacher before any file is written, so that bad settings
+    leave nothing behind; then it opens the run's files, restores the iterations a resumed run
+    completed, and starts the validator. Leaving it closes each part; after an error it first saves
+    each iteration whose validation finished, as validating in the run's env would have saved it.
+
+    Attributes:
+        done: the iterations complete when the run opened.
+        rows: one metrics row per complete iteration.
+        best: the complete iteration with the best validation (0: none yet).
+        stopped: a person ended the run (Esc) during the last collection.
+    """
+
+    def __init__(self, task: Task, cfg: DaggerConfig) -> None:
+        self.task, self.cfg = task, cfg
+        self.device, self.kwargs = resolve_device(cfg.device), cfg.task_kwargs()
+        self.stopped, self.seconds, self.shard_digest, self.cpu_start = False, {}, "", 0.0
+        with contextlib.ExitStack() as parts:
+            self.env = task.make_env(**self.kwargs.env)
+            parts.callback(self.env.close)
+            self.teacher = open_teacher(task, cfg, self.kwargs, self.env, parts)
+            self.files = RunFiles(task.name, cfg)
+            self.done = self.files.open()
+            parts.callback(self.files.close)
+            if self.done and cfg.expert != "privileged":
+                tqdm.write("its labels came from a person: the iterations to come depend on them, not on --seed alone")
+            self.validator = self._open_validator(parts)
+            self.board = _tensorboard(task, cfg, self.done) if cfg.tensorboard else None
+            if self.board is not None:
+                parts.callback(self.board.close)
+            torch.manual_seed(cfg.seed)
+            parts.enter_context(run_threads(env_processes=cfg.num_envs > 0))
+            tune_thread()
+            keep_heap()
+            self.policy = task.make_policy(**self.kwargs.policy)
+            self.optimizer = trainable(self.policy, self.device, cfg.lr, cfg.precision)
+            self.dataset = _dataset(task, self.files, self.env)
+            self.rows, self.best = (
+                self.files.restore(self.done, self.policy, self.optimizer, self.dataset) if self.done else ([], 0)
+            )
+            self._parts = parts.pop_all()
+
+    def _open_validator(self, parts: contextlib.ExitStack) -> Validator:
+        """What scores each trained policy on the validation seeds: env processes (--num-envs), else the run's env."""
+        seeds = range(VALIDATION_SEED, VALIDATION_SEED + self.cfg.val_episodes)
+        if self.cfg.num_envs > 0:
+            pool = EnvPool(self.task, self.kwargs.env, self.cfg.num_envs)
+            parts.callback(pool.close)
+            validator: Validator = BackgroundValidator(pool, seeds, self.device)
+        else:
+            validator = Validator(self.env, self.task, seeds, self.device)
+        parts.callback(validator.close)
+        return validator
+
+    def __enter__(self) -> DaggerRun:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, trace: Any) -> None:
+        with self._parts:  # closed whatever happens here
+            if error is not None:
+                self._save_each(self.validator.salvage())
+
+    def collect(self, iteration: int, beta: float, rng: np.random.Generator) -> Collected:
+        """Collect the iteration's labelled steps with the student and the expert mixed by `beta`; add them to D."""
+        self.seconds, self.cpu_start = {}, time.process_time()
+        with _phase(iteration, "collect", self.seconds), acting_threads():
+            collected = self.teacher.collect(iteration, policy_actor(self.policy, self.device), beta, rng)
+            self.stopped = collected.stopped
+            if len(collected.images):
+                self.shard_digest = self.dataset.aggregate(iteration, collected.images, collected.labels)
+        return collected
+
+    def train(self, iteration: int, generator: torch.Generator) -> dict[str, float]:
+        """Train the policy on D: on from the last one, or anew with --retrain-epochs (the report's way)."""
+        cfg = self.cfg
+        with _phase(iteration, "train", self.seconds):
+            if cfg.retrain_epochs > 0:
+                self.policy = self.task.make_policy(**self.kwargs.policy)
+                self.optimizer = trainable(self.policy, self.device, cfg.lr, cfg.precision)
+            return train_policy(
+                self.policy,
+                self.optimizer,
+                self.dataset,
+                steps=_train_steps(cfg, len(self.dataset)),
+                batch_size=cfg.batch_size,
+                generator=generator,
+                device=self.device,
+                shift=cfg.augment_shift,
+                precision=cfg.precision,
+            )
+
+    def validate(self, iteration: int, beta: float, collected: Collected, fit: dict[str, float]) -> None:
+        """Hand the trained policy to the validator, with the iteration's metrics so far."""
+        row = _row(iteration, beta, collected, self.dataset, fit, self.seconds)
+        self.validator.submit(row, self.policy, self.optimizer, self.shard_digest)
+        row["cpu_seconds"] = time.process_time() - self.cpu_start  # in the run's env, its validation too
+
+    def save_validated(self, last: bool) -> None:
+        """Save the iterations whose validation is due; `last`: all of them, as no more will come."""
+        self._save_each(self.validator.ready(last=last))
+
+    def _save_each(self, validated: Iterable[Trained]) -> None:
+        """Complete each iteration's row with its validation, save it and report it, in order.
+
+        One that does not follow the saved ones (after an error) and those after it are dropped.
+        """
+        for trained in validated:
+            if trained.iteration != len(self.rows) + 1:
+                break
+            scores, seconds = trained.validation.result()
+            row = trained.row | {
+                "val_success_rate": scores["success_rate"],
+                "val_mean_final_error": scores["mean_final_error"],
+                "eval_seconds": seconds,
+            }
+            log.debug("iteration %d: save", row["iteration"])
+            self.best = self.files.save_iteration(
+                trained.state, trained.optimizer_state, self.kwargs, [*self.rows, row], self.best, trained.shard_digest
+            )
+            self.rows.append(row)  # only once saved: rows are the complete iterations
+            if self.board is not None:
+                _log_scalars(self.board, row)
+            tqdm.write(format_row(row))
+            release_memory()
+
+    def report(self) -> None:
+        """The closing line, and the learning curve once the last iteration is done."""
+        rows, best = self.rows, self.best
+        if self.stopped:
+            tqdm.write(f"stopped after iteration {len(rows)}, as the person asked; --resume continues the run")
+        elif rows and len(rows) == self.cfg.iterations:
+            curve = self.files.models_dir / LEARNING_CURVE_FILE
+            plot_learning_curve(rows, curve, title=f"DAgger on {self.task.name}")
+            tqdm.write(
+                f"done: {len(rows)} iterations; best is iteration {best} (validation success "
+                f"{rows[best - 1]['val_success_rate']:.2f}), saved as {self.files.models_dir / BEST_FILE}"
+            )
 
 
 def _dataset(task: Task, files: RunFiles, env: gym.Env) -> AggregatedDataset:
@@ -342,135 +246,12 @@ def _dataset(task: Task, files: RunFiles, env: gym.Env) -> AggregatedDataset:
     return AggregatedDataset(files.data_dir, task.name, shape, space.shape[0], files.run_id, (space.low, space.high))
 
 
-def _train(
-    cfg: DaggerConfig,
-    policy: nn.Module,
-    optimizer: torch.optim.Optimizer,
-    dataset: AggregatedDataset,
-    generator: torch.Generator,
-    device: torch.device,
-) -> dict[str, float]:
-    """One iteration's training of `policy` on D, with the run's settings."""
-    return train_policy(
-        policy,
-        optimizer,
-        dataset,
-        steps=_train_steps(cfg, len(dataset)),
-        batch_size=cfg.batch_size,
-        generator=generator,
-        device=device,
-        shift=cfg.augment_shift,
-        precision=cfg.precision,
-    )
-
-
-def _close(
-    task: Task, cfg: DaggerConfig, files: RunFiles, rows: list[dict[str, Any]], best: int, stopped: bool
-) -> None:
-    """The closing line, and the learning curve once the last iteration is done."""
-    if stopped:
-        tqdm.write(f"stopped after iteration {len(rows)}, as the person asked; --resume continues the run")
-    elif rows and len(rows) == cfg.iterations:
-        plot_learning_curve(rows, files.models_dir / LEARNING_CURVE_FILE, title=f"DAgger on {task.name}")
-        tqdm.write(
-            f"done: {len(rows)} iterations; best is iteration {best} (validation success "
-            f"{rows[best - 1]['val_success_rate']:.2f}), saved as {files.models_dir / BEST_FILE}"
-        )
-
-
-def demonstrations(path: str, task: Task, env: gym.Env) -> Collected:
-    """A shard of `task`'s demonstrations (any run's, e.g. a person's) as one iteration's collection."""
-    space = env.action_space
-    shard = load_shard(
-        path, task.name, env.observation_space.shape, space.shape[0], action_bounds=(space.low, space.high)
-    )
-    images, labels = shard["images"], shard["actions"]
-    if len(images) < MIN_FIRST_SAMPLES:
-        raise DatasetError(
-            f"{path}: {len(images)} demonstration(s); iteration 1 needs {MIN_FIRST_SAMPLES} or more to train on"
-        )
-    return Collected(images, labels, expert_share=1.0, env_steps=0, takeovers=0, phases={}, stopped=False)
-
-
-@dataclass
-class Teacher:
-    """Where a run collects and who labels: the task's expert in the run's env, or a person in a window.
-
-    Attributes:
-        env: the env collection plays in.
-        expert: labels each state (a person's keys, for a person).
-        gate: who acts at each step, and which steps are labelled.
-        cfg: the run's settings (mixing, steps per iteration, noise).
-        demos: iteration 1's data, when given as demonstrations (--demos).
-        window: the person's window, if a person teaches.
-    """
-
-    env: gym.Env
-    expert: Expert
-    gate: Gate
-    cfg: DaggerConfig
-    demos: Collected | None = None
-    window: TeachingWindow | None = None
-
-    def collect(self, iteration: int, act: Actor, beta: float, rng: np.random.Generator) -> Collected:
-        """Iteration `iteration`'s labelled steps: the student `act` and the expert mixed with weight `beta`."""
-        if iteration == 1 and self.demos is not None:
-            return self.demos
-        if self.window is not None:
-            self.window.begin(iteration)
-        cfg = self.cfg
-        return collect(
-            self.env,
-            self.expert,
-            act,
-            beta=beta,
-            mixing=cfg.mixing,
-            steps=cfg.steps_per_iter,
-            rng=rng,
-            noise=cfg.explore_noise,
-            gate=self.gate,
-        )
-
-
-def _open_run(
-    task: Task, cfg: DaggerConfig, kwargs: TaskKwargs, device: torch.device, run: contextlib.ExitStack
-) -> tuple[gym.Env, Teacher, RunFiles, int, Validator, SummaryWriter | None]:
-    """Build the env and the teacher, open the run's files and start its validator, each closed when `run` ends.
-
-    Returns:
-        (env, teacher, files, the iterations already complete, validator, TensorBoard writer or None).
-    """
-    env = task.make_env(**kwargs.env)
-    run.callback(env.close)
-    demos = demonstrations(cfg.demos, task, env) if cfg.demos else None
-    if cfg.expert != "privileged":
-        if task.teaching is None:
-            raise ValueError(f"--expert {cfg.expert}: the task {task.name} declares no keys to teach it with")
-        window = open_window(task.make_env, kwargs.env, task.teaching, cfg.fps, headless=cfg.expert == "scripted")
-        run.callback(window.close)
-        if cfg.expert == "scripted":
-            window.before_step = ScriptedPerson(task.make_expert(window.env, **kwargs.expert))
-        teacher = Teacher(window, window.label, PersonGate(window), cfg, demos, window)
-    else:
-        expert = task.make_expert(env, **kwargs.expert)
-        teacher = Teacher(env, expert, cfg.make_gate(env.action_space.high), cfg, demos)
-    files = RunFiles(task.name, cfg)
-    done = files.open()
-    run.callback(files.close)
-    if done and cfg.expert != "privileged":
-        tqdm.write("its labels came from a person: the iterations to come depend on them, not on --seed alone")
-    seeds = range(VALIDATION_SEED, VALIDATION_SEED + cfg.val_episodes)
-    if cfg.num_envs > 0:
-        pool = EnvPool(task, kwargs.env, cfg.num_envs)
-        run.callback(pool.close)
-        validator: Validator = BackgroundValidator(pool, seeds, device)
-    else:
-        validator = Validator(env, task, seeds, device)
-    run.callback(validator.close)
-    board = _tensorboard(task, cfg, done) if cfg.tensorboard else None
-    if board is not None:
-        run.callback(board.close)
-    return env, teacher, files, done, validator, board
+def _log_scalars(board: SummaryWriter, row: dict[str, Any]) -> None:
+    """An iteration's metrics, to TensorBoard."""
+    for key, value in row.items():
+        if key != "iteration":
+            board.add_scalar(key, value, row["iteration"])
+    board.flush()
 
 
 def _row(
@@ -516,35 +297,6 @@ def _phase(iteration: int, name: str, seconds: dict[str, float]) -> Iterator[Non
     start = time.perf_counter()
     yield
     seconds[name] = time.perf_counter() - start
-
-
-def _save(
-    trained: Trained,
-    files: RunFiles,
-    kwargs: TaskKwargs,
-    rows: list[dict[str, Any]],
-    best: int,
-    board: SummaryWriter | None,
-) -> int:
-    """Complete an iteration's row with its validation, save the iteration and report it; return the best."""
-    scores, seconds = trained.validation.result()
-    row = trained.row | {
-        "val_success_rate": scores["success_rate"],
-        "val_mean_final_error": scores["mean_final_error"],
-        "eval_seconds": seconds,
-    }
-    log.debug("iteration %d: save", row["iteration"])
-    saved = [*rows, row]
-    best = files.save_iteration(trained.state, trained.optimizer_state, kwargs, saved, best, trained.shard_digest)
-    rows.append(row)  # only once saved: rows are the complete iterations
-    if board is not None:
-        for key, value in row.items():
-            if key != "iteration":
-                board.add_scalar(key, value, row["iteration"])
-        board.flush()
-    tqdm.write(format_row(row))
-    release_memory()
-    return best
 
 
 def run_name(task: Task, cfg: DaggerConfig) -> str:

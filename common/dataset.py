@@ -12,6 +12,7 @@ import io
 import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -119,6 +120,21 @@ def load_shard(
         DatasetError: naming the file and what is wrong with it.
     """
     path = Path(path)
+    shard = _unpickle(path, expected)
+    if shard.get("task") != task:
+        raise DatasetError(f"{path}: shard of task {shard.get('task')!r}, this run is {task!r}")
+    _check_arrays(path, shard.get("images"), shard.get("actions"), image_shape, action_dim)
+    if expected is not None and (shard.get("run"), shard.get("iteration")) != (expected.run_id, expected.iteration):
+        raise DatasetError(
+            f"{path}: shard of iteration {shard.get('iteration')} of another run, expected iteration "
+            f"{expected.iteration} of this one"
+        )
+    _check_labels(path, shard["actions"], action_bounds)
+    return shard
+
+
+def _unpickle(path: Path, expected: ShardIdentity | None) -> dict:
+    """The dict a shard file holds, read with the restricted unpickler; the file's digest checked first."""
     try:
         raw = path.read_bytes()
     except OSError as e:
@@ -133,9 +149,11 @@ def load_shard(
         raise DatasetError(f"{path}: corrupt dataset shard ({type(e).__name__})") from None
     if not isinstance(shard, dict) or shard.get("format") != SHARD_FORMAT:
         raise DatasetError(f"{path}: not a dataset shard (format {SHARD_FORMAT} expected)")
-    if shard.get("task") != task:
-        raise DatasetError(f"{path}: shard of task {shard.get('task')!r}, this run is {task!r}")
-    images, actions = shard.get("images"), shard.get("actions")
+    return shard
+
+
+def _check_arrays(path: Path, images: Any, actions: Any, image_shape: tuple[int, ...], action_dim: int) -> None:
+    """Raise DatasetError unless the images are uint8 of `image_shape` and the labels floats, one per image."""
     if not isinstance(images, np.ndarray) or images.dtype != np.uint8 or images.shape[1:] != tuple(image_shape):
         got = getattr(images, "shape", None)
         raise DatasetError(f"{path}: images of shape {got}, expected (n, {', '.join(map(str, image_shape))})")
@@ -144,18 +162,16 @@ def load_shard(
         raise DatasetError(f"{path}: actions of shape {got}, expected ({len(images)}, {action_dim})")
     if not np.issubdtype(actions.dtype, np.floating):
         raise DatasetError(f"{path}: labels of type {actions.dtype}, expected floating-point numbers")
-    if expected is not None and (shard.get("run"), shard.get("iteration")) != (expected.run_id, expected.iteration):
-        raise DatasetError(
-            f"{path}: shard of iteration {shard.get('iteration')} of another run, expected iteration "
-            f"{expected.iteration} of this one"
-        )
+
+
+def _check_labels(path: Path, actions: np.ndarray, action_bounds: ActionBounds | None) -> None:
+    """Raise DatasetError unless every label is finite and, given bounds, within them."""
     if not np.all(np.isfinite(actions)):
         raise DatasetError(f"{path}: labels that are not finite")
     if action_bounds is not None:
         low, high = action_bounds
         if np.any(actions < low - BOUND_TOLERANCE) or np.any(actions > high + BOUND_TOLERANCE):
             raise DatasetError(f"{path}: labels outside the action bounds [{low.min():g}, {high.max():g}]")
-    return shard
 
 
 @dataclass(frozen=True)

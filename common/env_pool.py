@@ -29,8 +29,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from common.rollout import Actor, Episode, EpisodeTrace
-from common.task import Task
+from common.rollout import Actor, EpisodeTrace
+from common.task import Episode, Task
 
 
 def _serve(conn: Connection, make_env: Callable[..., gym.Env], env_kwargs: dict[str, Any]) -> None:

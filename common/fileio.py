@@ -113,3 +113,12 @@ def output_of(flag: str, path: str | Path) -> Iterator[None]:
         yield
     except OSError as e:
         raise ValueError(f"{flag} {path}: cannot write it ({e.strerror or e})") from None
+
+
+def missing_folders(*folders: Path) -> list[Path]:
+    """The folders that creating `folders` would create, their parents included, each before its sub-folders."""
+    missing: dict[Path, None] = {}
+    for folder in folders:
+        absolute = Path(os.path.abspath(folder))
+        missing |= dict.fromkeys(reversed([p for p in (absolute, *absolute.parents) if not p.exists()]))
+    return list(missing)

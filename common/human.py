@@ -4,7 +4,7 @@ The student drives. The person watches the world in a window and takes over by h
 takeover key (space; on path2d also a mouse button); while they hold it they steer with the
 task's keys, and when they let go the student drives again. As in HG-DAgger, the labels are the
 person's actions during takeovers: a person gives no label for the steps the student drives
-alone. So a person is two pieces of the collection (common/collection.py): `PersonGate`, the
+alone. So a person is two pieces of the collection (common/gates.py): `PersonGate`, the
 gate ("a key is held"), and `TeachingWindow.label`, the labeller ("the keys").
 
     Esc or Q   quit: the iteration ends here and keeps what was labelled; the run stays resumable
@@ -26,7 +26,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from common.collection import StopCollection, Turn, action_distance
+from common.gates import StopCollection, Turn, action_distance
 
 WINDOW_SIDE = 512  # pixels of the world view: large enough to drive by
 PANEL_WIDTH = 224  # the policy's image and the status beside it
@@ -283,7 +283,7 @@ class ScriptedPerson:
     Whenever the student drives off course, it holds the takeover key and the keys nearest to
     the privileged expert's action for `hold` steps, then lets go. Off course: the action executed
     at the last step differs from the expert's at the state before it by more than `tolerance`
-    in some component, in units of its bound (common/collection.py's action_distance). It also
+    in some component, in units of its bound (common/gates.py's action_distance). It also
     takes over after `patience` steps without a takeover, so that a student on course still
     gets labels and the iteration ends.
 

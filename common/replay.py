@@ -18,7 +18,7 @@ from common.fileio import atomic_write_bytes, check_writable, output_of
 from common.plots import plot_error_curves
 from common.process import acting_threads
 from common.rollout import Actor, evaluate, expert_actor, policy_actor, resolve_device, run_episode, summarize
-from common.task import Task
+from common.task import Breakdown, Episode, Task
 
 
 @dataclass
@@ -172,21 +172,43 @@ def play(
     act = make_actor(env)
     if cfg.action_noise:
         act = with_noise(act, cfg.action_noise, env.action_space, np.random.default_rng(cfg.seed))
+    breakdown = task.breakdown(env) if cfg.breakdown else None
+    episodes = _play_episodes(task, env, {**env_kwargs, "render_mode": render_mode}, act, cfg, breakdown)
+    env.close()
+    result = _summary(episodes, cfg, label)
+    if breakdown:
+        lines, result["breakdown"] = breakdown.report()
+        print("\n".join(lines))
+    _write_outputs(task, episodes, result, cfg, label)
+    return result
+
+
+def _play_episodes(
+    task: Task,
+    env: gym.Env,
+    env_kwargs: dict[str, Any],
+    act: Actor,
+    cfg: EpisodesConfig,
+    breakdown: Breakdown | None,
+) -> list[Episode]:
+    """The episodes of seeds cfg.seed onwards: in env processes with --num-envs, else in `env` (the breakdown's)."""
     seeds = range(cfg.seed, cfg.seed + cfg.episodes)
     record = bool(cfg.plot or cfg.video)
-    breakdown = task.breakdown(env) if cfg.breakdown else None
     with acting_threads():
         if cfg.num_envs > 0:
-            with EnvPool(task, {**env_kwargs, "render_mode": render_mode}, cfg.num_envs) as pool:
-                episodes = pool.evaluate(act, seeds, record=record)
-        elif breakdown:
-            episodes = []
-            for seed in seeds:
-                episodes.append(run_episode(breakdown.env, task, act, seed, record, task.flags))
-                breakdown.record(episodes[-1])
-        else:
-            episodes = evaluate(env, task, act, seeds, record=record)
-    env.close()
+            with EnvPool(task, env_kwargs, cfg.num_envs) as pool:
+                return pool.evaluate(act, seeds, record=record)
+        if breakdown is None:
+            return evaluate(env, task, act, seeds, record=record)
+        episodes = []
+        for seed in seeds:
+            episodes.append(run_episode(breakdown.env, task, act, seed, record, task.flags))
+            breakdown.record(episodes[-1])
+        return episodes
+
+
+def _summary(episodes: list[Episode], cfg: EpisodesConfig, label: str) -> dict[str, Any]:
+    """Print each episode and the totals; return what --json writes."""
     for ep in episodes:
         print(f"episode seed {ep.seed}: {ep.outcome}, {ep.length} steps, final error {ep.final_error:.3f}")
     stats = summarize(episodes)
@@ -196,7 +218,7 @@ def play(
         f"{label}: {successes}/{len(episodes)} successes, mean final error {stats['mean_final_error']:.3f}, "
         f"outcomes {outcomes}"
     )
-    result = {
+    return {
         "episodes": len(episodes),
         "successes": successes,
         "success_rate": stats["success_rate"],
@@ -206,9 +228,12 @@ def play(
         "seed": cfg.seed,
         "model": label,
     }
-    if breakdown:
-        lines, result["breakdown"] = breakdown.report()
-        print("\n".join(lines))
+
+
+def _write_outputs(
+    task: Task, episodes: list[Episode], result: dict[str, Any], cfg: EpisodesConfig, label: str
+) -> None:
+    """Write the --json, --plot and --video that were asked for."""
     if cfg.json:
         with output_of("--json", cfg.json):
             atomic_write_bytes(cfg.json, (json.dumps(result, indent=2) + "\n").encode())
@@ -222,7 +247,6 @@ def play(
         gif = iio.imwrite("<bytes>", frames, extension=".gif", duration=40, loop=0)
         with output_of("--video", cfg.video):
             atomic_write_bytes(cfg.video, gif)
-    return result
 
 
 def with_noise(act: Actor, std: float, space: gym.spaces.Box, rng: np.random.Generator) -> Actor:

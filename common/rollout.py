@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -12,39 +10,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from common.task import Expert, Task
+from common.settings import check_device
+from common.task import Episode, Expert, Task
 
 Actor = Callable[[np.ndarray, dict[str, Any]], np.ndarray]
 """Chooses an action from the observation and the info (a policy must read only the observation)."""
-
-
-@dataclass
-class Episode:
-    """What one episode did.
-
-    Attributes:
-        ever: for each boolean info key asked for, whether it was true at any step (reset included).
-        at_end: for the same keys, their value at the last step.
-    """
-
-    seed: int
-    success: bool
-    final_error: float
-    length: int
-    outcome: str
-    series: list[dict[str, float]] = field(default_factory=list)
-    frames: list[np.ndarray] = field(default_factory=list)
-    ever: dict[str, bool] = field(default_factory=dict)
-    at_end: dict[str, bool] = field(default_factory=dict)
-
-
-DEVICES = re.compile(r"auto|cpu|cuda(:[0-9]+)?")
-
-
-def check_device(name: str) -> None:
-    """Raise ValueError naming --device unless `name` is a device this project runs on, on any machine."""
-    if not DEVICES.fullmatch(name):
-        raise ValueError(f"--device must be auto, cpu, cuda or cuda:N, got {name!r}")
 
 
 def resolve_device(name: str) -> torch.device:

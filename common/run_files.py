@@ -6,7 +6,7 @@ SHA-256 of every file each iteration wrote), `metrics.jsonl`, `model_N.pth`, `be
 Everything of iteration i is on disk before the manifest says that i is complete, so a run
 killed at any moment resumes from its last complete iteration. A resume trusts only what the
 run wrote: each file it reads must have the digest the manifest recorded, and each shard must
-carry the run's identity (the digest of its settings) and its iteration. Paths are not part of
+carry the run's identity (the digest of its settings: common/identity.py) and its iteration. Paths are not part of
 a run's identity, so a run folder moved elsewhere as a whole resumes from its new place.
 
 While a run proceeds it holds an advisory lock on both folders (`.run.lock`), so a second
@@ -16,7 +16,6 @@ process cannot resume, overwrite or start the same run beside it.
 from __future__ import annotations
 
 import fcntl
-import hashlib
 import json
 import math
 import os
@@ -29,10 +28,10 @@ from torch import nn
 from tqdm import tqdm
 
 from common.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from common.cli import declared_by
 from common.dataset import SHARD_GLOB, AggregatedDataset, digest, shard_path
-from common.fileio import atomic_write_bytes
-from common.task import TaskKwargs
+from common.fileio import atomic_write_bytes, missing_folders
+from common.identity import PATH_SETTINGS, added_default, differing_setting, run_identity
+from common.settings import TaskKwargs
 
 METRICS_FILE = "metrics.jsonl"
 MANIFEST_FILE = "run.json"
@@ -41,10 +40,6 @@ BEST_FILE = "best.pth"
 LEARNING_CURVE_FILE = "learning_curve.png"
 LOCK_FILE = ".run.lock"
 MANIFEST_FORMAT = "dagger-run/3"
-# Settings a resumed run may change: they alter neither the data nor the weights.
-RESUME_MAY_CHANGE = ("iterations", "resume", "overwrite", "device", "verbose", "num_envs", "tensorboard", "fps")
-# Where the run is, not what it is: a run moved as a whole is the same run.
-PATH_SETTINGS = ("models_dir", "data_dir")
 
 
 class ResumeError(ValueError):
@@ -58,30 +53,6 @@ class RunLockedError(RuntimeError):
 def validation_score(row: dict[str, Any]) -> tuple[float, float]:
     """How an iteration ranks for best.pth: validation success first, then lower mean final error."""
     return row["val_success_rate"], -row["val_mean_final_error"]
-
-
-def identifying_settings(cfg: Any) -> dict[str, Any]:
-    """The settings of a run's config (a DaggerConfig) that tell it apart from the run of its Config's defaults.
-
-    A setting at its default is left out, so that adding a setting, at a default that behaves as
-    the code did before, changes no existing run's identity. Settings a resume may change, and
-    the run's folders, are left out too. A demonstrations shard (--demos) counts by its content:
-    its SHA-256 stands for its path.
-    """
-    defaults = asdict(type(cfg)())
-    ignored = set(RESUME_MAY_CHANGE + PATH_SETTINGS)
-    kept = {k: v for k, v in asdict(cfg).items() if k not in ignored and v != defaults[k]}
-    if kept.get("demos"):
-        kept["demos"] = "sha256:" + digest(Path(cfg.demos).read_bytes())
-    return kept
-
-
-def run_identity(cfg: Any) -> str:
-    """The digest of the settings that a run's data and weights depend on, whatever its length and place.
-
-    The task is not in it: the manifest, every checkpoint and every shard name their task apart.
-    """
-    return hashlib.sha256(json.dumps(identifying_settings(cfg), sort_keys=True).encode()).hexdigest()
 
 
 def read_manifest(models_dir: Path, task: str | None = None) -> dict[str, Any] | None:
@@ -131,39 +102,6 @@ def read_manifest(models_dir: Path, task: str | None = None) -> dict[str, Any] |
     return manifest
 
 
-def differing_setting(saved: dict[str, Any], cfg: Any) -> str | None:
-    """The first setting of `cfg` that a saved run's config holds with another value, or None.
-
-    A setting the saved config lacks, added since, is taken at the default it was added with
-    (added_default). The identity leaves defaults out, so a run saved before a default changed has
-    the identity of a run with the new default: its config, which holds every setting, tells them
-    apart. --demos counts by content, in the identity, not by its path.
-    """
-    for name, value in asdict(cfg).items():
-        if name in RESUME_MAY_CHANGE + PATH_SETTINGS:
-            continue
-        used = saved.get(name, added_default(type(cfg), name))
-        if name == "demos":  # whether there are any here; which ones, the identity compares
-            used, value = bool(used), bool(value)
-        if used != value:
-            return name
-    return None
-
-
-def added_default(config: type, name: str) -> Any:
-    """A setting's default in the Config class that declares it: the value a run saved before it existed had.
-
-    A task's Config may give an inherited setting another default (franka_pick's gate), which a run
-    saved before the setting was added did not have.
-    """
-    return declared_by(config, name).__dataclass_fields__[name].default
-
-
-def same_run(manifest: dict[str, Any], cfg: Any) -> bool:
-    """Whether a saved run (its manifest) is the run of `cfg`, whatever its length and place."""
-    return manifest["run_id"] == run_identity(cfg) and differing_setting(manifest["config"], cfg) is None
-
-
 def moved_manifest(manifest: bytes, cfg: Any) -> bytes:
     """A manifest (its bytes) with the run's folders set to `cfg`'s: for a run whose files were copied elsewhere."""
     content = json.loads(manifest)
@@ -198,15 +136,6 @@ def resume_reads(models_dir: Path, data_dir: Path) -> list[Path]:
         names += [METRICS_FILE, OPTIMIZER_FILE, f"model_{done}.pth", f"model_{best}.pth"]
     shards = [shard_path(data_dir, i) for i in range(1, done + 1)]
     return list(dict.fromkeys([*(models_dir / name for name in names), *shards]))
-
-
-def missing_folders(*folders: Path) -> list[Path]:
-    """The folders that creating `folders` would create, their parents included, each before its sub-folders."""
-    missing: dict[Path, None] = {}
-    for folder in folders:
-        absolute = Path(os.path.abspath(folder))
-        missing |= dict.fromkeys(reversed([p for p in (absolute, *absolute.parents) if not p.exists()]))
-    return list(missing)
 
 
 def _metrics_line(row: dict[str, Any]) -> str:
@@ -418,25 +347,20 @@ class RunFiles:
         best: int,
         shard_digest: str,
     ) -> int:
-        """Write the checkpoint, best.pth, optimizer state and metrics of the iteration `rows[-1]`, then the manifest.
+        """Write the checkpoint, best.pth, optimizer state and metrics of the iteration `rows[-1]`, then the manifest;
+        return the best iteration so far.
 
         Args:
             state: the policy's weights after the iteration, on the CPU.
             optimizer_state: the optimizer's state_dict after the iteration.
             shard_digest: the digest of the iteration's shard, already written.
 
-        Returns:
-            The best iteration so far.
-
         Raises:
             FloatingPointError: the weights hold NaN or infinity; nothing of this iteration is saved.
         """
         row = rows[-1]
         i = row["iteration"]
-        if not all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point()):
-            raise FloatingPointError(f"iteration {i}: the trained weights are not finite; nothing of it was saved")
-        if not all(math.isfinite(row[k]) for k in ("train_loss", "val_loss")):
-            raise FloatingPointError(f"iteration {i}: the training loss is not finite; nothing of it was saved")
+        _check_finite(state, row)
         data = save_checkpoint(
             self.model_path(i),
             task=self.task,
@@ -463,3 +387,12 @@ class RunFiles:
         self._optimizer_digest = digest(optimizer_data)
         self._write_manifest(i, best)
         return best
+
+
+def _check_finite(state: dict[str, torch.Tensor], row: dict[str, Any]) -> None:
+    """Raise FloatingPointError when an iteration's weights or losses hold NaN or infinity."""
+    i = row["iteration"]
+    if not all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point()):
+        raise FloatingPointError(f"iteration {i}: the trained weights are not finite; nothing of it was saved")
+    if not all(math.isfinite(row[k]) for k in ("train_loss", "val_loss")):
+        raise FloatingPointError(f"iteration {i}: the training loss is not finite; nothing of it was saved")

@@ -18,7 +18,7 @@ shared code relies on this contract, which `tests/test_task_contract.py` checks 
 - `make_policy(**policy_kwargs)` returns a torch module mapping a uint8 image batch (B, C, H, W)
   to actions (B, A).
 - `training` names the module of the task's training script, run as `python -m MODULE`, whose
-  `Config` (a common.dagger.DaggerConfig) holds the task's defaults; the benchmark varies them.
+  `Config` (a common.settings.DaggerConfig) holds the task's defaults; the benchmark varies them.
 - Optionally, `teaching` (common.human.Teaching) says how a person steers the task with keys, for
   `--expert human`; `flags`, `position`, `draw_world` and `speed_reference` say what the benchmark
   tracks and draws; `breakdown` sorts failed episodes by kind for replay's --breakdown; and an
@@ -35,26 +35,44 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import gymnasium as gym
 import numpy as np
 from torch import nn
 
 from common.human import Teaching
+from common.settings import DaggerConfig
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
-
-    from common.dagger import DaggerConfig
-    from common.rollout import Episode
 
 ROOT = Path(__file__).resolve().parents[1]  # the repository: its folders with a task.py are its tasks
 
 Expert = Callable[[dict[str, Any]], np.ndarray]
 """An expert maps the privileged state in an env's `info` to the action it would take."""
+
+
+@dataclass
+class Episode:
+    """What one episode did.
+
+    Attributes:
+        ever: for each boolean info key asked for, whether it was true at any step (reset included).
+        at_end: for the same keys, their value at the last step.
+    """
+
+    seed: int
+    success: bool
+    final_error: float
+    length: int
+    outcome: str
+    series: list[dict[str, float]] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+    ever: dict[str, bool] = field(default_factory=dict)
+    at_end: dict[str, bool] = field(default_factory=dict)
 
 
 class Breakdown(Protocol):
@@ -72,14 +90,6 @@ class Breakdown(Protocol):
 
     def report(self) -> tuple[list[str], dict[str, Any]]:
         """The lines to print, and what --json gets under "breakdown"."""
-
-
-class TaskKwargs(NamedTuple):
-    """The keyword arguments of a task's three builders, as stored in every checkpoint."""
-
-    env: dict[str, Any]
-    expert: dict[str, Any]
-    policy: dict[str, Any]
 
 
 @dataclass(frozen=True)

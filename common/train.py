@@ -11,18 +11,9 @@ from torch import nn
 
 from common.cli import progress_bar
 from common.dataset import AggregatedDataset
+from common.settings import PRECISIONS
 
 VALIDATION_EVERY = 10  # sample k of D is held out for validation when k % 10 == 0
-# Sample 0 is held out, so the first iteration needs a second one to train on.
-MIN_FIRST_SAMPLES = 2
-# fp32: every training pass in float32, the reference. bf16: the forward and backward passes of
-# training in bfloat16 autocast (weights, Adam's state and the loss stay float32), the policy and
-# its inputs channels-last and Adam fused, the layout and the optimizer that suit those kernels.
-# Fast on CPUs with bfloat16 instructions (AVX512-BF16, AMX) and on recent GPUs; its weights
-# differ from fp32's in rounding, so its runs are other runs. Acting and validation stay float32.
-# Measured on ImagePolicy (both tasks' default CNN); FieldPolicy's spatial softmax would locate
-# to about 1/128 of the map in bfloat16, untested.
-PRECISIONS = ("fp32", "bf16")
 
 
 def validation_mask(n: int) -> np.ndarray:
@@ -62,6 +53,33 @@ def trainable(policy: nn.Module, device: torch.device, lr: float, precision: str
 def _check_precision(precision: str) -> None:
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+
+
+def _split(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The indices of D's first n samples that train, and of those held out (validation_mask)."""
+    held_out = validation_mask(n)
+    if held_out.all():
+        raise ValueError("the dataset has no training samples")
+    return np.flatnonzero(~held_out), np.flatnonzero(held_out)
+
+
+def _adam_step(
+    model: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    device: torch.device,
+    bf16: bool,
+) -> float:
+    """One Adam step on the minibatch (x, y), in bfloat16 autocast with `bf16`; its loss."""
+    x = x.to(device, memory_format=torch.channels_last) if bf16 else x.to(device)
+    with torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext():
+        pred = model(x)
+    loss = nn.functional.mse_loss(pred.float(), y.to(device))
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return loss.item()
 
 
 def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
@@ -118,34 +136,19 @@ def train_policy(
         {"train_loss": mean loss of the last quarter of steps, "val_loss": MSE on D's held-out split,
         "steps": the steps taken}.
     """
-    held_out = validation_mask(len(dataset))
-    train_idx, val_idx = np.flatnonzero(~held_out), np.flatnonzero(held_out)
-    if len(train_idx) == 0:
-        raise ValueError("the dataset has no training samples")
+    train_idx, val_idx = _split(len(dataset))
     _check_precision(precision)
-    bf16 = precision == "bf16"
+    bf16, running = precision == "bf16", []
     model.train()
-    running = []
     for _ in progress_bar(range(1, steps + 1), desc="train", leave=False, enabled=progress):
         pick = torch.randint(len(train_idx), (min(batch_size, len(train_idx)),), generator=generator)
         images, actions = dataset.gather(train_idx[pick.numpy()])
         x = torch.from_numpy(images)
         if shift > 0:
             x = random_shift(x, shift, generator)
-        x = x.to(device, memory_format=torch.channels_last) if bf16 else x.to(device)
-        with torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext():
-            pred = model(x)
-        loss = nn.functional.mse_loss(pred.float(), torch.from_numpy(actions).to(device))
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        running.append(loss.item())
+        running.append(_adam_step(model, optimizer, x, torch.from_numpy(actions), device, bf16))
         if not math.isfinite(running[-1]):
             raise FloatingPointError(f"the training loss became {running[-1]} at step {len(running)}; stopped")
     # Report the loss of the last quarter of steps: the start of a warm-started run is stale.
     tail = running[-max(1, len(running) // 4) :] if running else [float("nan")]
-    return {
-        "train_loss": float(np.mean(tail)),
-        "val_loss": mse(model, dataset, val_idx, device),
-        "steps": len(running),
-    }
+    return {"train_loss": float(np.mean(tail)), "val_loss": mse(model, dataset, val_idx, device), "steps": len(running)}

@@ -28,8 +28,8 @@ from torch import nn
 
 from common.env_pool import EnvPool
 from common.process import acting_threads, tune_thread
-from common.rollout import Actor, Episode, evaluate, policy_actor, summarize
-from common.task import Task
+from common.rollout import Actor, evaluate, policy_actor, summarize
+from common.task import Episode, Task
 
 log = logging.getLogger(__name__)
 

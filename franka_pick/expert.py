@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from franka_pick.env import MAX_EE_STEP, OBJECT_SIZE
+from franka_pick.env import MAX_EE_STEP
+from franka_pick.scene import OBJECT_SIZE
 
 
 class Phase(Enum):

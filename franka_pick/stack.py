@@ -25,21 +25,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from franka_pick.env import (
-    DEFAULT_GOAL,
-    GOAL_RGBA,
-    MAX_EE_STEP,
-    OBJECT_SIZE,
-    PLACED_MAX_SPEED,
-    PLACED_MIN_FINGERS,
-    PLACED_STEPS,
-    Camera,
-    FrankaPickEnv,
-    p,
-)
+from franka_pick.env import MAX_EE_STEP, PLACED_MAX_SPEED, PLACED_MIN_FINGERS, PLACED_STEPS, Camera, FrankaPickEnv
 from franka_pick.expert import FSMExpert, Phase
-
-from panda_gym.envs.core import Task  # isort: skip  (franka_pick.env imports it first, quieting PyBullet)
+from franka_pick.scene import DEFAULT_GOAL, GOAL_RGBA, OBJECT_SIZE, Task, p
 
 MAX_CUBES = 3
 # Each cube's centre within this of the one below it, horizontally: a third of a cube's width.

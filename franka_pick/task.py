@@ -11,12 +11,12 @@ import gymnasium as gym
 import numpy as np
 
 from common.human import Controls, Teaching
-from common.rollout import Episode
-from common.task import Task
-from franka_pick.env import OBJECT_SIZE, PLACED_HEIGHT_TOLERANCE, FrankaPickEnv
-from franka_pick.env import VARIANTS as PICK_VARIANTS
+from common.task import Episode, Task
+from franka_pick.env import PLACED_HEIGHT_TOLERANCE, FrankaPickEnv
 from franka_pick.expert import FSMExpert
 from franka_pick.model import build_policy
+from franka_pick.scene import OBJECT_SIZE
+from franka_pick.scene import VARIANTS as PICK_VARIANTS
 from franka_pick.stack import FrankaStackEnv, StackExpert
 
 VARIANTS = (*PICK_VARIANTS, "stack")

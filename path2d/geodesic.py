@@ -72,11 +72,7 @@ def geodesic_field(layout: Layout, robot_radius: float, cell: float) -> Geodesic
     n = int(np.ceil(layout.world_size / cell))
     centres = (np.arange(n) + 0.5) * cell
     xs, ys = np.meshgrid(centres, centres)
-    gap = np.full((n, n), np.inf)
-    for x, y, w, h in layout.solids():
-        dx = np.maximum(np.maximum(x - xs, 0), xs - (x + w))
-        dy = np.maximum(np.maximum(y - ys, 0), ys - (y + h))
-        gap = np.minimum(gap, np.hypot(dx, dy) - robot_radius)
+    gap = _surface_gap(layout, xs, ys) - robot_radius
     # Nested lists: the search reads them cell by cell, which takes half the time numpy arrays do.
     free = (gap > 0).tolist()
     weight = (1.0 + 4.0 * np.clip(1.0 - gap / KEEP_CLEAR, 0.0, 1.0)).tolist()
@@ -105,6 +101,16 @@ def geodesic_field(layout: Layout, robot_radius: float, cell: float) -> Geodesic
     distance[~reachable] = distance[reachable].max() + 50.0 if reachable.any() else 0.0
     distance.flags.writeable = reachable.flags.writeable = False  # shared by every caller of the cache
     return GeodesicField(distance, reachable, cell)
+
+
+def _surface_gap(layout: Layout, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """The distance from each point (xs, ys) to the nearest wall or obstacle."""
+    gap = np.full(xs.shape, np.inf)
+    for x, y, w, h in layout.solids():
+        dx = np.maximum(np.maximum(x - xs, 0), xs - (x + w))
+        dy = np.maximum(np.maximum(y - ys, 0), ys - (y + h))
+        gap = np.minimum(gap, np.hypot(dx, dy))
+    return gap
 
 
 def _moves() -> list[tuple[int, int, float, tuple[tuple[int, int], ...]]]:

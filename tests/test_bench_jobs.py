@@ -13,7 +13,8 @@ import pytest
 from same_runs import QuickBench, run_differences
 from tiny_run import tiny_config
 
-from bench import cache, evaluation, jobs, run
+from bench import cache, compare, evaluation, jobs, run
+from bench import settings as bench_settings
 from common.checkpoint import CheckpointError
 from common.cli import parse_config
 from common.dagger import run_dagger
@@ -56,8 +57,8 @@ def test_runs_trained_one_at_a_time_equal_those_trained_two_at_a_time(tmp_path, 
 
 
 def _two_jobs(tmp_path: Path) -> list[jobs.Job]:
-    cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path))
-    return run.plan(load_task("path2d"), cfg).jobs("path2d")[:2]
+    cfg = bench_settings.Config(quick=True, tasks="path2d", work_dir=str(tmp_path))
+    return bench_settings.plan(load_task("path2d"), cfg).jobs("path2d")[:2]
 
 
 def test_a_run_is_its_task_training_command_with_the_flags_that_differ_from_its_defaults(tmp_path):
@@ -109,17 +110,17 @@ def test_on_a_terminal_the_iterations_are_a_bar_and_the_starts_and_ends_lines(tm
 
 
 def test_quick_sets_what_the_command_line_leaves_at_its_default():
-    assert run.Config(quick=True).train_seeds == run.QUICK_BENCH["train_seeds"]
-    assert run.Config(quick=True, train_seeds=1, test_episodes=20).test_episodes == 20
-    assert run.Config(quick=True, train_seeds=1).train_seeds == 1
+    assert bench_settings.Config(quick=True).train_seeds == bench_settings.QUICK_BENCH["train_seeds"]
+    assert bench_settings.Config(quick=True, train_seeds=1, test_episodes=20).test_episodes == 20
+    assert bench_settings.Config(quick=True, train_seeds=1).train_seeds == 1
 
 
 def test_jobs_default_to_the_cores_over_the_threads_per_run(monkeypatch):
     monkeypatch.setattr(run, "usable_cores", lambda: 8)
-    assert run.Config().jobs == 8 and run.Config(threads_per_run=3).jobs == 2
-    assert run.Config(threads_per_run=16).jobs == 1 and run.Config(jobs=5).jobs == 5
+    assert bench_settings.Config().jobs == 8 and bench_settings.Config(threads_per_run=3).jobs == 2
+    assert bench_settings.Config(threads_per_run=16).jobs == 1 and bench_settings.Config(jobs=5).jobs == 5
     with pytest.raises(ValueError, match="--jobs is for this machine"):
-        run.Config(jobs=2, ray="auto")
+        bench_settings.Config(jobs=2, ray="auto")
 
 
 def test_an_evaluation_measures_the_same_in_any_process_after_any_other():
@@ -196,4 +197,5 @@ def test_a_pushed_franka_test_episode_plays_the_same_every_time_and_a_push_too_f
     unpushed = evaluation.play(replace(pushed, env=kwargs.env))
     assert not np.array_equal(first.images[-1], unpushed.images[-1])
     with pytest.raises(ValueError, match=r"--push 0.5: franka_pick's env cannot push \(push must be in \[0, "):
-        run.compared_settings(load_task("franka_pick"), run.Config(tasks="franka_pick", methods="bc", push=0.5))
+        cfg = bench_settings.Config(tasks="franka_pick", methods="bc", push=0.5)
+        compare.compared_settings(load_task("franka_pick"), cfg)

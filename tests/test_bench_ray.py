@@ -7,9 +7,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from bench import cache, run
+from bench import cache
+from bench import settings as bench_settings
 
-os.environ.setdefault(run.LOCAL_ONLY, "0")  # before Ray is imported: the local instance listens on 127.0.0.1 only
+# Before Ray is imported: the local instance listens on 127.0.0.1 only.
+os.environ.setdefault(bench_settings.LOCAL_ONLY, "0")
 pytest.importorskip("ray", reason="ray is not installed (pip install -e '.[ray]')")
 
 from test_bench_jobs import assert_same_runs, compared  # noqa: E402  (after the skip, like ray itself)
@@ -23,8 +25,8 @@ pytestmark = pytest.mark.slow  # trains the quick benchmark's runs
 @pytest.mark.xdist_group("quick_bench")  # one worker trains the session's quick benchmark
 def test_runs_trained_on_local_ray_equal_those_trained_on_one_machine(tmp_path, capsys, quick_bench):
     # A run that an interrupted call left after its first iteration is resumed on Ray from there.
-    cfg = run.Config(quick=True, tasks="path2d", work_dir=str(tmp_path / "ray" / "work"))
-    started = run.plan(load_task("path2d"), cfg).methods["bc"][1]
+    cfg = bench_settings.Config(quick=True, tasks="path2d", work_dir=str(tmp_path / "ray" / "work"))
+    started = bench_settings.plan(load_task("path2d"), cfg).methods["bc"][1]
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as every runner trains: the weights depend on it
     try:

@@ -7,8 +7,8 @@ import torch
 from same_runs import EARLIER_FRANKA, run_differences
 
 from bench import cache, probes, report, run, stats
-from common.rollout import Episode
-from common.task import load_task
+from bench import settings as bench_settings
+from common.task import Episode, load_task
 from franka_pick.dagger_franka import Config as FrankaConfig
 from path2d.dagger_path2d import Config as Path2DConfig
 
@@ -19,10 +19,10 @@ def _settings(cfg):
 
 @pytest.mark.parametrize(("name", "config"), [("path2d", Path2DConfig), ("franka_pick", FrankaConfig)])
 def test_runs_start_from_the_task_scripts_defaults(name, config):
-    base = run.base_config(load_task(name), run.Config())
+    base = bench_settings.base_config(load_task(name), bench_settings.Config())
     assert _settings(base) == _settings(config())
-    quick = run.base_config(load_task(name), run.Config(quick=True))
-    assert quick.iterations == run.QUICK_TRAINING["iterations"] and quick.lr == config().lr
+    quick = bench_settings.base_config(load_task(name), bench_settings.Config(quick=True))
+    assert quick.iterations == bench_settings.QUICK_TRAINING["iterations"] and quick.lr == config().lr
 
 
 def _episode(success, ever, at_end):
@@ -114,7 +114,7 @@ def test_quick_benchmark_writes_every_result_and_figure_and_reuses_its_runs(caps
         assert methods[method]["pooled_episodes"] == 12
     assert set(t["dagger_vs_bc"]) == {"dagger_blend", "dagger_switch", "dagger_gated"}
     assert all(isinstance(v["inside_noise"], bool) for v in t["dagger_vs_bc"].values())
-    for method in run.CURVE_METHODS:
+    for method in bench_settings.CURVE_METHODS:
         rows = t["curves"][method]
         assert [r["iteration"] for r in rows] == [1, 2] and [r["expert_labels"] for r in rows] == [30, 60]
         for r in rows:
@@ -168,9 +168,9 @@ def test_without_a_results_file_there_are_no_tasks_yet(tmp_path):
 
 
 def test_each_task_is_named_once():
-    assert run.Config(tasks="path2d,franka_pick").task_names == ["path2d", "franka_pick"]
+    assert bench_settings.Config(tasks="path2d,franka_pick").task_names == ["path2d", "franka_pick"]
     with pytest.raises(ValueError, match="--tasks names path2d more than once"):
-        run.Config(tasks="path2d,franka_pick,path2d")
+        bench_settings.Config(tasks="path2d,franka_pick,path2d")
 
 
 @pytest.mark.parametrize("text", ["{not json", '{"config": [], "completed_iterations": "2"}'])
@@ -231,18 +231,18 @@ def test_a_comparison_refuses_what_it_cannot_compare_before_training(tmp_path, a
 
 def test_a_comparison_has_methods_it_knows_and_the_benchmark_has_no_comparison_options():
     with pytest.raises(ValueError, match="--methods: 'dagger' is none of bc, dagger_blend"):
-        run.Config(tasks="path2d", methods="bc,dagger")
+        bench_settings.Config(tasks="path2d", methods="bc,dagger")
     with pytest.raises(ValueError, match="--push, --curves and --json are for a comparison"):
-        run.Config(tasks="path2d", push=0.1)
+        bench_settings.Config(tasks="path2d", push=0.1)
     with pytest.raises(ValueError, match="--training runs are not the committed results"):
-        run.Config(tasks="path2d", training="--lr 0.001")
-    assert run.Config(tasks="path2d", training="--lr 0.001", out="elsewhere").training
+        bench_settings.Config(tasks="path2d", training="--lr 0.001")
+    assert bench_settings.Config(tasks="path2d", training="--lr 0.001", out="elsewhere").training
     with pytest.raises(ValueError, match="--json /: is a folder"):
-        run.Config(tasks="path2d", methods="bc", json="/")
-    assert run.Config(tasks="path2d").method_names == []
-    assert run.default_method(load_task("path2d").config()()) == "dagger_blend"
-    assert run.default_method(load_task("franka_pick").config()()) == "dagger_gated"
+        bench_settings.Config(tasks="path2d", methods="bc", json="/")
+    assert bench_settings.Config(tasks="path2d").method_names == []
+    assert bench_settings.default_method(load_task("path2d").config()()) == "dagger_blend"
+    assert bench_settings.default_method(load_task("franka_pick").config()()) == "dagger_gated"
     franka = load_task("franka_pick")
     assert franka.config()().num_envs == 1  # the Franka validates beside training, a benchmark run in itself
-    assert run.base_config(franka, run.Config(tasks="franka_pick")).num_envs == 0
-    assert run.Config(tasks="path2d", methods="bc,dagger_gated").method_names == ["bc", "dagger_gated"]
+    assert bench_settings.base_config(franka, bench_settings.Config(tasks="franka_pick")).num_envs == 0
+    assert bench_settings.Config(tasks="path2d", methods="bc,dagger_gated").method_names == ["bc", "dagger_gated"]

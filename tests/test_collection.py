@@ -8,10 +8,12 @@ import pytest
 import torch
 from tiny_run import tiny_config
 
-from common.collection import DistanceGate, NoGate, RollIn, Turn, action_distance
-from common.dagger import COLLECTION_SEED, collect, run_dagger
+from common.collection import COLLECTION_SEED, collect
+from common.dagger import run_dagger
 from common.dataset import load_shard
-from common.run_files import RunFiles, differing_setting
+from common.gates import DistanceGate, NoGate, RollIn, Turn, action_distance, make_gate
+from common.identity import differing_setting
+from common.run_files import RunFiles
 from path2d.dagger_path2d import Config
 from path2d.env import Path2DEnv
 from path2d.task import TASK
@@ -97,7 +99,7 @@ def test_an_unlabelled_rollin_stores_only_the_mixtures_steps_and_still_fills_the
 def test_settings_at_their_defaults_collect_exactly_as_without_a_gate():
     env = Path2DEnv(image_size=32)
     expert = TASK.make_expert(env)
-    gate = Config().make_gate(env.action_space.high)
+    gate = make_gate(Config(), env.action_space.high)
     assert isinstance(gate, NoGate)
 
     def student(obs, info):
@@ -148,9 +150,9 @@ def test_the_franka_default_is_the_gated_expert_and_a_person_takes_the_place_of_
     from franka_pick.dagger_franka import Config as FrankaConfig
 
     bound = np.ones(4)
-    assert isinstance(FrankaConfig().make_gate(bound), DistanceGate) and FrankaConfig().gate_threshold == 0.5
-    assert isinstance(FrankaConfig(gate_threshold=0).make_gate(bound), NoGate)  # the report's DAgger
-    assert isinstance(Config().make_gate(BOUND), NoGate)  # path2d keeps the report's
+    assert isinstance(make_gate(FrankaConfig(), bound), DistanceGate) and FrankaConfig().gate_threshold == 0.5
+    assert isinstance(make_gate(FrankaConfig(gate_threshold=0), bound), NoGate)  # the report's DAgger
+    assert isinstance(make_gate(Config(), BOUND), NoGate)  # path2d keeps the report's
     person = {"expert": "scripted", "beta_schedule": "constant", "beta_base": 0.0}
     FrankaConfig(**person)  # the default gate gives way to the person's
     for config in (FrankaConfig, Config):

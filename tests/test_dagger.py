@@ -7,7 +7,8 @@ import torch
 from tiny_run import tiny_config
 
 from common.checkpoint import load_checkpoint
-from common.dagger import collect, run_dagger
+from common.collection import collect
+from common.dagger import run_dagger
 from common.dataset import AggregatedDataset
 from franka_pick.dagger_franka import Config as FrankaConfig
 from path2d.dagger_path2d import Config

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from common.checkpoint import load_policy
-from common.dagger import collect, run_dagger
+from common.collection import collect
+from common.dagger import run_dagger
 from franka_pick.dagger_franka import Config
 from franka_pick.env import MAX_STEPS, FrankaPickEnv
 from franka_pick.task import TASK

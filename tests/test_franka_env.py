@@ -6,8 +6,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import franka_pick  # noqa: F401  (registers FrankaPick-v0)
-from franka_pick.env import OBJECT_SIZE, PUSH_START, PUSH_STEPS, SORT_GOALS, FrankaPickEnv
+from franka_pick.env import PUSH_START, PUSH_STEPS, FrankaPickEnv
 from franka_pick.expert import FSMExpert
+from franka_pick.scene import OBJECT_SIZE, SORT_GOALS
 
 CORNERS = ((0.0, -0.15), (0.0, 0.15), (0.15, -0.15), (0.15, 0.15))
 

@@ -4,8 +4,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from franka_pick.env import OBJECT_SIZE, FrankaPickEnv
+from franka_pick.env import FrankaPickEnv
 from franka_pick.expert import FSMExpert, Phase
+from franka_pick.scene import OBJECT_SIZE
 
 GOAL = np.array([0.2, 0.0, 0.02])
 

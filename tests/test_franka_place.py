@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 from entry import run_main
 
-from common.rollout import Episode, expert_actor, run_episode
-from franka_pick.env import MAX_EE_STEP, MAX_STEPS, OBJECT_SIZE, PLACED_MIN_FINGERS, PLACED_STEPS, FrankaPickEnv
+from common.rollout import expert_actor, run_episode
+from common.task import Episode
+from franka_pick.env import MAX_EE_STEP, MAX_STEPS, PLACED_MIN_FINGERS, PLACED_STEPS, FrankaPickEnv
 from franka_pick.expert import FSMExpert
+from franka_pick.scene import OBJECT_SIZE
 from franka_pick.task import TASK, LetGo, Watch, failure, outcome
 
 SEED = 0

@@ -12,7 +12,7 @@ import torch
 from entry import run_main
 
 from common.checkpoint import load_checkpoint
-from franka_pick.env import OBJECT_SIZE
+from franka_pick.scene import OBJECT_SIZE
 from franka_pick.stack import (
     LEVEL_TOLERANCE,
     MAX_STEPS,

@@ -11,7 +11,8 @@ import pytest
 from tiny_run import tiny_config
 
 import common.dagger as dagger
-from common.dagger import collect, run_dagger
+from common.collection import collect
+from common.dagger import run_dagger
 from common.human import PersonGate, ScriptedPerson, TeachingWindow, open_window
 from franka_pick import task as franka
 from path2d.env import Path2DEnv

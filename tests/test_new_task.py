@@ -90,7 +90,8 @@ FILES = {
         from dataclasses import dataclass
 
         from common.cli import new_default
-        from common.dagger import DaggerConfig, dagger_main
+        from common.dagger import dagger_main
+from common.settings import DaggerConfig
         from reach.task import TASK
 
 

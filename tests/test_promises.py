@@ -30,8 +30,9 @@ from tiny_run import TINY_FLAGS
 import common.replay
 from common.cli import parse_config
 from common.dataset import save_shard
+from common.identity import PATH_SETTINGS, RESUME_MAY_CHANGE
 from common.rollout import resolve_device
-from common.run_files import PATH_SETTINGS, RESUME_MAY_CHANGE, ResumeError, RunFiles
+from common.run_files import ResumeError, RunFiles
 from franka_pick.dagger_franka import Config as FrankaConfig
 from path2d.dagger_path2d import Config as Path2dConfig
 
@@ -328,7 +329,7 @@ def test_a_setting_without_effect_is_refused_when_given(capsys, config, flags, m
 @pytest.mark.parametrize("task", ["path2d", "franka_pick"])
 def test_every_benchmark_method_trains_from_its_command_line(task):
     from bench.jobs import command_flags
-    from bench.run import METHODS
+    from bench.settings import METHODS
     from common.task import load_task
 
     config = load_task(task).config()

@@ -15,7 +15,7 @@ from tiny_run import TINY_FLAGS
 from bench.cache import settings_key
 from common.checkpoint import load_checkpoint
 from common.dataset import load_shard
-from common.run_files import differing_setting, identifying_settings, run_identity
+from common.identity import differing_setting, identifying_settings, run_identity
 from path2d.dagger_path2d import Config as Path2DConfig
 
 pytestmark = pytest.mark.slow  # trains, and kills runs in processes of their own

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from common.dagger import DaggerConfig
+from common.settings import DaggerConfig
 from common.task import Task, load_task, task_names
 
 

@@ -1,0 +1,133 @@
+"""Who acts at each collection step, and which steps are labelled: DAgger's collection schemes.
+
+The report's DAgger lets the beta-mixture of expert and student act (blending their actions;
+--mixing switch lets the expert act with probability beta instead) and labels every visited
+state. Its own listed weakness is that a poor early student then rarely reaches the late phases
+of a task (on the Franka: lowering the cube and letting go), so D holds few of those states.
+Two schemes from the literature keep the student's states but still reach every phase:
+
+- the gated expert, the oracle form of HG-DAgger (Kelly et al. 2019), SafeDAgger (Zhang & Cho
+  2017) and EnsembleDAgger (Menda et al. 2019): when the action about to be executed strays from
+  the expert's by more than a threshold, the expert takes over for a few steps, then hands back;
+- expert roll-in: each episode begins with the expert driving for a random number of steps
+  (drawn from the episode's seed), then the mixture drives, so the student's states start from
+  anywhere along the expert's path, as in the roll-in of SEARN-style and AggreVaTe-style learners.
+
+A `Gate` is the one seam: per episode `reset(seed)`, per step `gate(proposed, expert_action)`
+returns a `Turn` saying whether the expert acts instead of the proposed action and whether the
+step is labelled. A person at the keys is another gate of the same shape.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from common.settings import CollectionSettings
+
+
+class StopCollection(Exception):
+    """Raised by a gate to end a collection early (a person quit); what was labelled so far is kept."""
+
+
+class Turn(NamedTuple):
+    """What happens at one collection step."""
+
+    expert_acts: bool  # the expert's action is executed, not the proposed (beta-mixed) one
+    labelled: bool  # the step's image and the expert's action go into D
+    takes_over: bool = False  # a takeover starts at this step: the gate fired, or a roll-in began
+
+
+class Gate(Protocol):
+    """Decides, step by step, who acts and whether the step is labelled."""
+
+    def reset(self, seed: int) -> None:
+        """Start an episode whose env was reset with `seed`."""
+
+    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
+        """The turn at a step where the mixture proposes `proposed` and the expert would take `expert_action`."""
+
+
+class NoGate:
+    """The report's DAgger: the mixture always acts and every step is labelled."""
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
+        return Turn(expert_acts=False, labelled=True)
+
+
+def action_distance(a: np.ndarray, b: np.ndarray, bound: np.ndarray) -> float:
+    """The largest difference of one action component, as a fraction of that component's bound.
+
+    The largest component, not the norm, so that a gripper command of the wrong sign (a
+    difference of 2 bounds) fires the gate as surely as a move in the wrong direction.
+    """
+    return float(np.max(np.abs(np.asarray(a, dtype=np.float64) - b) / bound))
+
+
+class DistanceGate:
+    """The expert takes over for `hold` steps whenever the proposed action is farther than `threshold`.
+
+    Under blend mixing the proposed action is beta a* + (1 - beta) a_hat, so the distance is
+    (1 - beta) times the student's own: a mostly-expert mixture needs a larger error to fire.
+    Under switch mixing it is the student's own distance on the steps the student drew, and 0
+    on the expert's.
+
+    Args:
+        threshold: in units of the action bound (see action_distance), > 0.
+        hold: steps the expert keeps acting once the gate fires, the firing step included.
+        bound: the action space's upper bound per component.
+    """
+
+    def __init__(self, threshold: float, hold: int, bound: np.ndarray) -> None:
+        self.threshold, self.hold, self.bound = threshold, hold, np.asarray(bound, dtype=np.float64)
+        self.left = 0  # steps of the current takeover still to come
+
+    def reset(self, seed: int) -> None:
+        self.left = 0
+
+    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
+        fires = self.left == 0 and action_distance(proposed, expert_action, self.bound) > self.threshold
+        if fires:
+            self.left = self.hold
+        if self.left > 0:
+            self.left -= 1
+            return Turn(expert_acts=True, labelled=True, takes_over=fires)
+        return Turn(expert_acts=False, labelled=True)
+
+
+class RollIn:
+    """The expert drives each episode's first k steps, k uniform in 0..max_steps from the episode's seed; then `then`.
+
+    Args:
+        then: the gate after the roll-in.
+        max_steps: the longest roll-in.
+        labelled: whether the roll-in's steps go into D.
+    """
+
+    def __init__(self, then: Gate, max_steps: int, labelled: bool) -> None:
+        self.then, self.max_steps, self.labelled = then, max_steps, labelled
+        self.left = self.length = 0
+
+    def reset(self, seed: int) -> None:
+        # A stream of its own, so the collection's other draws are those of a run without roll-in.
+        self.left = self.length = int(np.random.default_rng([seed, 0x5011]).integers(0, self.max_steps + 1))
+        self.then.reset(seed)
+
+    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
+        if self.left > 0:
+            self.left -= 1
+            return Turn(expert_acts=True, labelled=self.labelled, takes_over=self.left == self.length - 1)
+        return self.then(proposed, expert_action)
+
+
+def make_gate(settings: CollectionSettings, bound: np.ndarray) -> Gate:
+    """The gate `settings` describe, for an action space with upper bound `bound`."""
+    gate: Gate = NoGate()
+    if settings.gate_threshold:
+        gate = DistanceGate(settings.gate_threshold, settings.gate_hold, bound)
+    return RollIn(gate, settings.rollin_steps, settings.rollin_labels) if settings.rollin_steps else gate

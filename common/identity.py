@@ -1,0 +1,82 @@
+"""A run's identity: which settings tell one run apart from another, and whether a saved run is this one.
+
+Two runs are the same run when their data and weights come out the same. A run's identity is the
+digest of its settings that do so, which every shard it writes carries and its manifest records;
+resuming compares both the identity and the saved config. Left out of it: the settings a resume
+may change (they alter neither data nor weights), the run's folders (a run moved as a whole is
+the same run), and each setting at its Config's default, so that a setting added at a default
+that behaves as the code did before changes no existing run's identity.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from common.cli import declared_by
+from common.dataset import digest
+
+# Settings a resumed run may change: they alter neither the data nor the weights.
+RESUME_MAY_CHANGE = ("iterations", "resume", "overwrite", "device", "verbose", "num_envs", "tensorboard", "fps")
+# Where the run is, not what it is: a run moved as a whole is the same run.
+PATH_SETTINGS = ("models_dir", "data_dir")
+
+
+def identifying_settings(cfg: Any) -> dict[str, Any]:
+    """The settings of a run's config (a DaggerConfig) that tell it apart from the run of its Config's defaults.
+
+    A setting at its default is left out, so that adding a setting, at a default that behaves as
+    the code did before, changes no existing run's identity. Settings a resume may change, and
+    the run's folders, are left out too. A demonstrations shard (--demos) counts by its content:
+    its SHA-256 stands for its path.
+    """
+    defaults = asdict(type(cfg)())
+    ignored = set(RESUME_MAY_CHANGE + PATH_SETTINGS)
+    kept = {k: v for k, v in asdict(cfg).items() if k not in ignored and v != defaults[k]}
+    if kept.get("demos"):
+        kept["demos"] = "sha256:" + digest(Path(cfg.demos).read_bytes())
+    return kept
+
+
+def run_identity(cfg: Any) -> str:
+    """The digest of the settings that a run's data and weights depend on, whatever its length and place.
+
+    The task is not in it: the manifest, every checkpoint and every shard name their task apart.
+    """
+    return hashlib.sha256(json.dumps(identifying_settings(cfg), sort_keys=True).encode()).hexdigest()
+
+
+def differing_setting(saved: dict[str, Any], cfg: Any) -> str | None:
+    """The first setting of `cfg` that a saved run's config holds with another value, or None.
+
+    A setting the saved config lacks, added since, is taken at the default it was added with
+    (added_default). The identity leaves defaults out, so a run saved before a default changed has
+    the identity of a run with the new default: its config, which holds every setting, tells them
+    apart. --demos counts by content, in the identity, not by its path.
+    """
+    for name, value in asdict(cfg).items():
+        if name in RESUME_MAY_CHANGE + PATH_SETTINGS:
+            continue
+        used = saved.get(name, added_default(type(cfg), name))
+        if name == "demos":  # whether there are any here; which ones, the identity compares
+            used, value = bool(used), bool(value)
+        if used != value:
+            return name
+    return None
+
+
+def added_default(config: type, name: str) -> Any:
+    """A setting's default in the Config class that declares it: the value a run saved before it existed had.
+
+    A task's Config may give an inherited setting another default (franka_pick's gate), which a run
+    saved before the setting was added did not have.
+    """
+    return declared_by(config, name).__dataclass_fields__[name].default
+
+
+def same_run(manifest: dict[str, Any], cfg: Any) -> bool:
+    """Whether a saved run (its manifest) is the run of `cfg`, whatever its length and place."""
+    return manifest["run_id"] == run_identity(cfg) and differing_setting(manifest["config"], cfg) is None

@@ -1,0 +1,200 @@
+"""The settings of a DAgger run, and of the builders they feed: the leaf that every other module may import.
+
+A training script's flags are the fields of its task's Config, a DaggerConfig subclass; --help
+lists them in groups, one per class that declares them (the task's, the run's, the collection
+schemes'). Validation here is what a value alone or with the others decides, before anything is
+built or written; what needs the env, the files or the device is checked where those are opened.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from common.beta import SCHEDULES, beta_schedule
+from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range
+from common.fileio import check_folder_writable
+from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
+
+EXPERTS = ("privileged", "human", "scripted")
+MIXING_MODES = ("blend", "switch")
+# Sample 0 of D is held out for validation, so the first iteration needs a second one to train on.
+MIN_FIRST_SAMPLES = 2
+# fp32: every training pass in float32, the reference. bf16: the forward and backward passes of
+# training in bfloat16 autocast (weights, Adam's state and the loss stay float32), the policy and
+# its inputs channels-last and Adam fused, the layout and the optimizer that suit those kernels.
+# Fast on CPUs with bfloat16 instructions (AVX512-BF16, AMX) and on recent GPUs; its weights
+# differ from fp32's in rounding, so its runs are other runs. Acting and validation stay float32.
+# Measured on ImagePolicy (both tasks' default CNN); FieldPolicy's spatial softmax would locate
+# to about 1/128 of the map in bfloat16, untested.
+PRECISIONS = ("fp32", "bf16")
+DEVICES = re.compile(r"auto|cpu|cuda(:[0-9]+)?")
+
+
+def check_device(name: str) -> None:
+    """Raise ValueError naming --device unless `name` is a device this project runs on, on any machine."""
+    if not DEVICES.fullmatch(name):
+        raise ValueError(f"--device must be auto, cpu, cuda or cuda:N, got {name!r}")
+
+
+class TaskKwargs(NamedTuple):
+    """The keyword arguments of a task's three builders, as stored in every checkpoint."""
+
+    env: dict[str, Any]
+    expert: dict[str, Any]
+    policy: dict[str, Any]
+
+
+@dataclass
+class CollectionSettings:
+    """The flags of the collection schemes; at their defaults a run collects as the report's DAgger."""
+
+    mixing: str = arg(
+        "blend",
+        "how pi_i acts: blend, a = beta a* + (1-beta) a_hat (the report's); switch, the expert acts with "
+        "probability beta",
+        choices=MIXING_MODES,
+    )
+    explore_noise: float = arg(0.0, "std of Gaussian noise added to the executed action, as a fraction of its bound")
+    gate_threshold: float = arg(
+        0.0,
+        "gated expert: the expert takes over when the action about to be executed differs from its own by more "
+        "than this in some component, in units of that component's bound (0: off; see common/collection.py)",
+    )
+    gate_hold: int = arg(5, "gated expert: steps the expert keeps acting once it takes over")
+    rollin_steps: int = arg(
+        0, "expert roll-in: the expert drives each collection episode's first 0..N steps, N drawn per episode (0: off)"
+    )
+    rollin_labels: bool = arg(True, "expert roll-in: label the roll-in's steps too")
+    expert: str = arg(
+        "privileged",
+        "who labels: the task's privileged expert; a person at the keys in a window, who takes over by "
+        "holding space and labels only the steps they drive (HG-DAgger; common/human.py); or scripted: that "
+        "window driven by a script pressing the keys nearest the expert's action (headless without a display)",
+        choices=EXPERTS,
+    )
+    demos: str = arg(
+        "",
+        "a shard of demonstrations taken as iteration 1's data instead of collecting it, e.g. a person's "
+        "(--expert human --beta-base 1 writes DATA_DIR/iter_001.pkl); its SHA-256, not its path, joins the run's "
+        "identity",
+    )
+    fps: float = arg(
+        10.0, "--expert human or scripted: steps per second of the window, a pace a person can follow (0: unpaced)"
+    )
+
+    def check_collection(self) -> None:
+        """Raise ValueError naming the flag of a setting out of range, or of schemes that exclude each other."""
+        check_range(self, 0, 1, "explore_noise")
+        check_range(self, 0, 2, "gate_threshold")
+        check_range(self, 1, 10_000, "gate_hold")
+        check_range(self, 0, 10_000, "rollin_steps")
+        check_range(self, 0, 1000, "fps")
+        if self.demos and not Path(self.demos).is_file():
+            raise ValueError(f"--demos: {self.demos} is not a file")
+        # A task's default gate gives way to the person's; any other gate or roll-in is refused.
+        fields = type(self).__dataclass_fields__
+        gated = any(getattr(self, name) != fields[name].default for name in ("gate_threshold", "rollin_steps"))
+        if self.expert != "privileged" and gated:
+            raise ValueError(f"--expert {self.expert} is its own gate: it excludes --gate-threshold and --rollin-steps")
+
+
+@dataclass
+class DaggerConfig(CollectionSettings):
+    """Settings of a DAgger run that every task shares; each task's script extends it.
+
+    The collection schemes' settings come from CollectionSettings.
+    """
+
+    iterations: int = arg(18, "DAgger iterations N")
+    steps_per_iter: int = arg(
+        100, "labelled steps T stored per iteration (every step played, unless a gate skips some)"
+    )
+    beta_schedule: str = arg("exponential", "beta_i schedule", choices=SCHEDULES)
+    beta_base: float = arg(0.9, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
+    lr: float = arg(1e-4, "Adam learning rate")
+    train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
+    retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
+    batch_size: int = arg(64, "minibatch size")
+    precision: str = arg(
+        "fp32",
+        "fp32, or bf16: training passes in bfloat16 autocast, channels-last, fused Adam (fast where the CPU "
+        "has bfloat16 instructions, slower where it has not; see common/train.py)",
+        choices=PRECISIONS,
+    )
+    augment_shift: int = arg(0, "translate each training image by up to this many pixels (0: off)")
+    val_episodes: int = arg(50, "validation episodes scored after every iteration")
+    image_size: int = arg(64, "side of the square observation image, pixels")
+    seed: int = arg(0, "seed of collection, initialisation and minibatches")
+    models_dir: str = arg("models/task", "where model_N.pth, best.pth, metrics and the learning curve go")
+    data_dir: str = arg("data/task", "where the aggregated dataset's shards go")
+    device: str = arg("auto", "torch device: auto (cuda when present), cpu, cuda")
+    tensorboard: str = arg(
+        "",
+        "also log every iteration's metrics to TensorBoard in DIR, one sub-folder per run (metrics.jsonl stays)",
+    )
+    num_envs: int = arg(
+        0,
+        "play the validation episodes in this many env processes while the next iteration collects and trains, "
+        "with one torch thread unless OMP_NUM_THREADS says otherwise; 0: in the run's env, before the next "
+        "iteration (see common/env_pool.py)",
+    )
+    overwrite: bool = arg(False, "delete an existing run in models-dir and data-dir first")
+    resume: bool = arg(False, "continue the run in models-dir and data-dir from its last complete iteration")
+    verbose: bool = arg(False, "log the start of each phase of each iteration to stderr")
+
+    def __post_init__(self) -> None:
+        check_finite(self)
+        check_choices(self)
+        self.check_collection()
+        if self.expert != "privileged" and (self.beta_schedule != "constant" or self.beta_base not in (0.0, 1.0)):
+            raise ValueError(
+                f"--expert {self.expert}: a person drives alone or not at all; use --beta-schedule constant with "
+                "--beta-base 0 (the student drives and the person takes over) or 1 (the person demonstrates)"
+            )
+        check_range(self, 1, 100_000, "iterations", "val_episodes")
+        check_range(self, MIN_FIRST_SAMPLES, 100_000, "steps_per_iter")
+        check_range(self, 0, 64, "num_envs")
+        check_range(self, 1, 4096, "batch_size")
+        check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
+        check_range(self, 0, 8, "augment_shift")
+        check_range(self, MIN_IMAGE_SIZE, MAX_IMAGE_SIZE, "image_size")
+        check_range(self, 0, SEED_LIMIT - 1, "seed")
+        if self.retrain_epochs == 0 and self.train_steps == 0:
+            raise ValueError("--train-steps must be >= 1 unless --retrain-epochs is set")
+        if not 0 < self.lr <= 1:
+            raise ValueError(f"--lr must be in (0, 1], got {self.lr}")
+        check_device(self.device)
+        beta_schedule(self.beta_schedule, self.beta_base, self.iterations)  # validates both
+        if self.resume and self.overwrite:
+            raise ValueError("--resume and --overwrite exclude each other")
+        if self.tensorboard:
+            check_folder_writable(self.tensorboard, "--tensorboard")
+
+    def ineffective_settings(self) -> dict[str, str]:
+        """The settings that change nothing under the others, and why: the command line must not set them.
+
+        Each would still give the run a new identity for the same samples and weights.
+        """
+        ineffective = {}
+        if not self.gate_threshold:
+            ineffective["gate_hold"] = "has no effect without a gate (--gate-threshold)"
+        if not self.rollin_steps:
+            ineffective["rollin_labels"] = "has no effect without a roll-in (--rollin-steps)"
+        if self.beta_base == 1:  # beta is 1 at every iteration, under every schedule: the expert always acts
+            never = "has no effect when beta is 1 at every iteration (--beta-base 1): the expert always acts"
+            # A gate turned off (0) is what behaviour cloning means on a task whose default has one.
+            gate = ("gate_threshold", "gate_hold") if self.gate_threshold else ()
+            for name in ("mixing", *gate, *(("rollin_steps",) if self.rollin_labels else ())):
+                ineffective.setdefault(name, never)
+        return ineffective
+
+    def task_kwargs(self) -> TaskKwargs:
+        """The keyword arguments of task.make_env, task.make_expert and task.make_policy.
+
+        They are stored in every checkpoint, so that replay rebuilds the same env and policy;
+        each task's Config adds its own settings.
+        """
+        return TaskKwargs(env={"image_size": self.image_size}, expert={}, policy={"image_size": self.image_size})
