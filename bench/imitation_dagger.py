@@ -20,14 +20,15 @@ collection and training, and the successes.
 
 from __future__ import annotations
 
-import signal
 import sys
 from pathlib import Path
 
-if __name__ == "__main__":  # run as a script, not imported: Ctrl-C while the imports load ends quietly
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 if not __package__:  # run as a file: import the project from the repository root, not this folder
     sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from common.cli import quiet_interrupt
+
+quiet_interrupt(__name__)  # Ctrl-C while the imports below load ends quietly
 
 import tempfile
 import time
