@@ -45,11 +45,12 @@ DISTANCE_THRESHOLD = 0.05  # the goal square's half width by default, as the pic
 # from the hand's, the goal's and the table's (python -m bench.stack_view prints them). An orange
 # third cube was as gray as the green one at its edges.
 CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (0.95, 0.85, 0.2, 1.0))
-# The policy's camera for a tower: from the front left, above the robot's side. From the pick
-# variant's camera, beyond the goal, the hand over the tower is close to the lens and hides the
-# loose cubes behind it, which tell what comes next; from here the tower, the loose cubes and the
-# fingers stay in view (docs/franka_stack_views.png).
-STACK_CAMERA = Camera(target=(0.1, 0.0, 0.05), distance=0.5, yaw=-30.0, pitch=-40.0, fov=45.0)
+# The policy's camera for a tower: from the -y side, looking along +y, where the tower's height,
+# the loose cubes and the fingers are in view and the arm spans the image's width instead of
+# coming between the camera and the table. From beyond the goal the hand over the tower hides the
+# loose cubes behind it; from the front left a student's arm, raised, filled the image
+# (python -m bench.stack_view --model ...).
+STACK_CAMERA = Camera(target=(0.08, 0.0, 0.06), distance=0.55, yaw=0.0, pitch=-35.0, fov=45.0)
 # Episode limits by the number of cubes: at least twice the 95th percentile of the expert's
 # successful episodes, so that a student has time to recover (docs/RESULTS.md, "A tower of cubes").
 MAX_STEPS = {1: 80, 2: 280, 3: 450}
