@@ -269,10 +269,11 @@ def progress_bar(iterable: Iterable[Any], enabled: bool = True, **kwargs: Any) -
 
 
 def arg(default: Any, help: str, **metadata: Any) -> Any:
-    """A Config field that becomes a command-line flag; metadata may set choices or positional=True."""
+    """A Config field that becomes a command-line flag; metadata may set choices, positional=True, or added=
+    the value the setting had when it was added, where its default has changed since (common/identity.py)."""
     return dataclasses.field(default=default, metadata={"help": help, **metadata})
 
 
-def new_default(parent: type, name: str, default: Any) -> Any:
-    """Field `name` of dataclass `parent`, with its help and choices, under a new default."""
-    return dataclasses.field(default=default, metadata=parent.__dataclass_fields__[name].metadata)
+def new_default(parent: type, name: str, default: Any, **added: Any) -> Any:
+    """Field `name` of dataclass `parent`, with its help and choices, under a new default; `added=` as for arg."""
+    return dataclasses.field(default=default, metadata={**parent.__dataclass_fields__[name].metadata, **added})

@@ -4,15 +4,25 @@ Two runs are the same run when their data and weights come out the same. A run's
 digest of its settings that do so, which every shard it writes carries and its manifest records;
 resuming compares both the identity and the saved config. Left out of it: the settings a resume
 may change (they alter neither data nor weights), the run's folders (a run moved as a whole is
-the same run), and each setting at its Config's default, so that a setting added at a default
-that behaves as the code did before changes no existing run's identity.
+the same run), and each setting at its baseline.
+
+The one rule: a setting is left out while it holds its baseline, the value it was added with.
+A setting's baseline is the default it is declared with (common.cli.arg, or new_default for a
+task's own default of a shared setting), so adding a setting whose default behaves as the code
+did before changes no run's identity. When a default changes later, the declaration keeps the
+old value as the baseline (`arg(new, ..., added=old)`): the runs of the new default then get an
+identity and a cache folder of their own, and the runs saved before keep theirs.
+tests/test_identity.py holds every task's baselines and fails when one moves.
+
+Code that changes what an env renders or an expert labels is no setting and changes no identity;
+such a change is recorded in CHANGELOG.md, and a run saved before it is started anew.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
@@ -26,19 +36,22 @@ PATH_SETTINGS = ("models_dir", "data_dir")
 
 
 def identifying_settings(cfg: Any) -> dict[str, Any]:
-    """The settings of a run's config (a DaggerConfig) that tell it apart from the run of its Config's defaults.
+    """The settings of a run's config (a DaggerConfig) away from their baselines (the module's rule).
 
-    A setting at its default is left out, so that adding a setting, at a default that behaves as
-    the code did before, changes no existing run's identity. Settings a resume may change, and
-    the run's folders, are left out too. A demonstrations shard (--demos) counts by its content:
-    its SHA-256 stands for its path.
+    Settings a resume may change, and the run's folders, are left out. A demonstrations shard
+    (--demos) counts by its content: its SHA-256 stands for its path.
     """
-    defaults = asdict(type(cfg)())
+    base = baselines(type(cfg))
     ignored = set(RESUME_MAY_CHANGE + PATH_SETTINGS)
-    kept = {k: v for k, v in asdict(cfg).items() if k not in ignored and v != defaults[k]}
+    kept = {k: v for k, v in asdict(cfg).items() if k not in ignored and v != base[k]}
     if kept.get("demos"):
         kept["demos"] = "sha256:" + digest(Path(cfg.demos).read_bytes())
     return kept
+
+
+def baselines(config: type) -> dict[str, Any]:
+    """Each setting of the Config class `config` and its baseline: the value it was added with."""
+    return {f.name: f.metadata.get("added", f.default) for f in fields(config)}
 
 
 def run_identity(cfg: Any) -> str:

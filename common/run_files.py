@@ -246,15 +246,12 @@ class RunFiles:
             flag = "--" + name.replace("_", "-")
             used = saved.get(name, added_default(type(self.cfg), name))
             raise ResumeError(f"cannot resume: {flag} is {self.config[name]!r} but the saved run used {used!r}")
-        if manifest["run_id"] != self.run_id:
-            if self.cfg.demos:  # the demonstrations count by content, which the settings do not show
-                raise ResumeError(
-                    f"{self.models_dir / MANIFEST_FILE}: the manifest's run identity does not match its settings "
-                    "(another --demos shard?)"
-                )
-            # Every setting agrees, so the run was saved before one of them became the default, which
-            # the identity now leaves out: it is this run, under the identity its files carry.
-            self.run_id = manifest["run_id"]
+        if manifest["run_id"] != self.run_id:  # every setting agrees: the demonstrations, or a default moved
+            why = "another --demos shard?" if self.cfg.demos else "saved before a default it holds changed"
+            raise ResumeError(
+                f"{self.models_dir / MANIFEST_FILE}: the manifest's run identity does not match its settings ({why}); "
+                "start it anew with --overwrite"
+            )
         if self.cfg.beta_schedule == "linear" and saved.get("iterations") != self.cfg.iterations:
             raise ResumeError("cannot resume: a linear beta schedule depends on --iterations, which differs")
         if done > self.cfg.iterations:

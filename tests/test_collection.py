@@ -8,6 +8,7 @@ import pytest
 import torch
 from tiny_run import tiny_config
 
+from common.cli import new_default
 from common.collection import COLLECTION_SEED, collect
 from common.dagger import run_dagger
 from common.dataset import load_shard
@@ -167,13 +168,13 @@ def test_the_franka_default_is_the_gated_expert_and_a_person_takes_the_place_of_
 @pytest.mark.slow  # whole runs
 def test_a_run_saved_before_its_setting_became_the_default_resumes_as_that_run(tmp_path):
     @dataclass
-    class Later(Config):  # the same settings, once the gate at 0.5 is the default
-        gate_threshold: float = 0.5
+    class Later(Config):  # the same settings, once the gate at 0.5 is the default: its baseline stays 0
+        gate_threshold: float = new_default(Config, "gate_threshold", 0.5, added=0.0)
 
     first = tiny_config(tmp_path / "a", gate_threshold=0.5, iterations=1)
     run_dagger(TASK, first)
     resumed = Later(**{**asdict(first), "iterations": 2, "resume": True})
-    assert RunFiles("path2d", resumed).run_id != RunFiles("path2d", first).run_id
+    assert RunFiles("path2d", resumed).run_id == RunFiles("path2d", first).run_id
     run_dagger(TASK, resumed)
     run_dagger(TASK, tiny_config(tmp_path / "b", gate_threshold=0.5))  # the same run, uninterrupted
     manifest = json.loads((tmp_path / "a" / "models" / "run.json").read_text())

@@ -1,0 +1,45 @@
+"""The identity rule (common/identity.py): a setting is left out while it holds its baseline, which never moves."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from common.cli import new_default
+from common.identity import baselines, identifying_settings, run_identity
+from common.task import load_task, task_names
+
+BASELINES = Path(__file__).with_name("identity_baselines.json")
+
+
+def test_every_setting_keeps_the_baseline_it_was_added_with() -> None:
+    recorded = json.loads(BASELINES.read_text())
+    assert sorted(recorded) == task_names()
+    for task, expected in recorded.items():
+        now = baselines(load_task(task).config())
+        moved = {k: (v, now[k]) for k, v in expected.items() if k in now and now[k] != v}
+        assert not moved, (
+            f"{task}: baselines moved {moved}: a default that changes keeps its old value as the baseline, "
+            "arg(new, ..., added=old)"
+        )
+        assert sorted(now) == sorted(expected), f"{task}: add each new setting, at its default, to {BASELINES.name}"
+
+
+def test_a_changed_default_gives_its_runs_an_identity_of_their_own_and_keeps_the_old_ones() -> None:
+    config = load_task("path2d").config()
+
+    @dataclass
+    class LaterWithBaseline(config):
+        lr: float = new_default(config, "lr", 3e-4, added=config().lr)
+
+    @dataclass
+    class LaterWithout(config):  # the old rule: left out at the current default
+        lr: float = new_default(config, "lr", 3e-4)
+
+    old_default, new_default_run = config(), LaterWithBaseline()
+    assert identifying_settings(new_default_run) == {"lr": 3e-4}
+    assert run_identity(new_default_run) != run_identity(old_default)
+    assert run_identity(LaterWithBaseline(lr=config().lr)) == run_identity(old_default), "old runs keep theirs"
+    assert run_identity(LaterWithout()) == run_identity(old_default), "without a baseline the two would collide"
+    assert run_identity(replace(old_default, seed=1)) != run_identity(old_default)
