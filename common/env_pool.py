@@ -6,9 +6,9 @@ as path2d's does, success counts and final errors equal those of `common.rollout
 exactly (tests/test_env_pool.py). A franka_pick episode also depends, very slightly, on what its
 env played before: PyBullet keeps solver state across resets. In the 20-iteration default run the
 validation successes were the same in the run's own env and in 2 processes, and the mean final
-errors within 6e-5 of each other (docs/RESULTS.md). The actor is called once per observation,
-not on a batch: a CNN's output for an image in a batch differs from its output for that image
-alone in the last bits (measured on the CPU: up to 7e-8), and a trajectory amplifies such
+errors differed in the last digits (docs/studies/side_by_side.md). The actor is called once per
+observation, not on a batch: a CNN's output for an image in a batch differs from its output for
+that image alone in the last bits, and a trajectory amplifies such
 differences. What runs in parallel is the env: rendering and physics, which is most of an
 evaluation's time on the Franka.
 

@@ -37,10 +37,8 @@ def run_threads(env_processes: bool) -> contextlib.AbstractContextManager[None]:
     """Train with one torch thread while env processes play beside the run, unless OMP_NUM_THREADS
     says otherwise; restore the thread count after.
 
-    The env processes need the other cores: the Franka's default run with 2 env processes took
-    9 min 4 s with one training thread and 11 min 24 s with torch's two and no env process, where
-    two threads beside the env processes gained nothing (docs/RESULTS.md, "One thread beside env
-    processes").
+    The env processes need the other cores: two training threads beside them gained nothing
+    (docs/studies/franka_wall_time.md, "One thread beside env processes").
     """
     one = env_processes and "OMP_NUM_THREADS" not in os.environ
     return torch_threads(1 if one else torch.get_num_threads())
@@ -50,8 +48,8 @@ def acting_threads() -> contextlib.AbstractContextManager[None]:
     """Play episodes with one torch thread, restoring the thread count after.
 
     One image per step is too little work to split among threads: with torch's default of a thread
-    per core, waking the pool at every step cost more than it saved (docs/RESULTS.md, "Acting with
-    one thread"). Training keeps the run's threads.
+    per core, waking the pool at every step cost more than it saved (docs/studies/franka_wall_time.md,
+    "Acting with one thread"). Training keeps the run's threads.
     """
     return torch_threads(1)
 

@@ -36,28 +36,23 @@ class Config(DaggerConfig):
     """DAgger on franka_pick."""
 
     iterations: int = new_default(DaggerConfig, "iterations", 20)
-    # The report's T is 200. At b = 0.3 the expert's weight is at most 0.09 from the third iteration
-    # on, and the early students' episodes run to the time limit without a grasp, so 200 steps hold
-    # about four starts: 154/200 held-out successes, against 190/200 with T = 600 (docs/RESULTS.md, "The
-    # report's b = 0.3 learns with more steps per iteration").
+    # The report's T is 200. At b = 0.3 the expert's weight is small from the third iteration on, and
+    # the early students' episodes run to the time limit without a grasp, so 200 steps hold only a
+    # few starts (docs/studies/franka_steps_per_iter.md).
     steps_per_iter: int = new_default(DaggerConfig, "steps_per_iter", 600)
     beta_base: float = new_default(DaggerConfig, "beta_base", 0.3)
     train_steps: int = new_default(DaggerConfig, "train_steps", 600)
     augment_shift: int = new_default(DaggerConfig, "augment_shift", 2)
-    # The gated expert: over 3 training seeds x 200 test episodes, 599/600 near against blend's 570 and
-    # BC's 590, 507/600 with the arm pushed 10 cm (BC 478, blend 460), 556/600 placed (BC 535, blend
-    # 384), with the same labels and steps (docs/RESULTS.md, "Reaching every phase"). On path2d it
-    # loses to blend, whose default stays. --gate-threshold 0 is the report's DAgger.
+    # The gated expert: ahead of blend and of BC on every Franka test, with the same labels and steps
+    # (docs/studies/gated_expert.md). On path2d it loses to blend, whose default stays.
+    # --gate-threshold 0 is the report's DAgger.
     gate_threshold: float = new_default(DaggerConfig, "gate_threshold", 0.5)
-    # 50 episodes picked worse iterations: on the default runs' own weights, 593/600 held-out
-    # successes against 599/600 (docs/RESULTS.md, "The Franka default's wall time").
+    # 50 episodes picked worse iterations of the same runs (docs/studies/franka_wall_time.md).
     val_episodes: int = new_default(DaggerConfig, "val_episodes", 100)
     # Validation plays in an env process while the next iteration collects and trains with one thread,
-    # each on a core of its own: the weights of validating in the run's env, and on a 2-core Xeon the
-    # default run in 11 min 1 s against 12 min 1 s with 2 env processes, which slowed training (9 min
-    # 4 s with 2 on an AMD EPYC, against 11 min 24 s with torch's two threads and no env process;
-    # docs/RESULTS.md, "The Franka default's wall time"). Minibatches of 32 lost there (592/600
-    # against 599/600), so they stay 64.
+    # each on a core of its own: the weights of validating in the run's env, sooner than with two env
+    # processes, which slowed training (docs/studies/franka_wall_time.md). Minibatches of 32 lost
+    # success there, so they stay 64.
     num_envs: int = new_default(DaggerConfig, "num_envs", 1)
     models_dir: str = new_default(DaggerConfig, "models_dir", "models/franka_pick")
     data_dir: str = new_default(DaggerConfig, "data_dir", "data/franka_pick")

@@ -35,22 +35,17 @@ MAX_EE_STEP = 0.05  # panda-gym's Panda: the arm target moves at most 0.05 m per
 # the report's criterion, met while the cube is still carried in the fingers some centimetres above
 # the square. "placed": the cube has been put down there and let go (see FrankaPickEnv._placed).
 SUCCESS_MODES = ("near", "placed")
-# Episode lengths by criterion. 50 is the report's. The FSM expert placed by the placed criterion
-# in 23 steps on average and 30 at most on seeds 0-199 (python -m franka_pick.demo_expert --success
-# placed --episodes 200), so 80 gives a student more than twice the expert's slowest episode, time to fetch a
-# dropped cube again.
+# Episode lengths by criterion. 50 is the report's; 80 gives a student more than twice the expert's
+# slowest placing episode, time to fetch a dropped cube again (docs/studies/franka_placed.md).
 MAX_STEPS = {"near": 50, "placed": 80}
-# The placed criterion, with numbers read off the expert's episodes (seeds 0-199):
-# - on the goal: the cube's centre within the success radius of the goal's, as for "near";
-# - lying on the table: its centre within 3 mm of its resting height, OBJECT_SIZE / 2 (a placed cube
-#   read 0.3 mm below it at most); a cube held above the table, propped on a finger or tipped onto
-#   an edge (8 mm higher) is not lying there;
-# - at rest: its centre slower than 1 cm/s (0.4 mm per step). A carried cube moves at 0.3-1 m/s and
-#   one let go of slides or bounces at 0.1 m/s and more for a step or two; one lying still reads 0;
-# - let go: no link of the robot touches it and the fingers are open wider than the cube by 5 mm, so
-#   closed fingers resting beside or on top of it do not count (they open to 8 cm);
-# - all of it for PLACED_STEPS consecutive steps (0.2 s): a cube still rocking, or nudged by the
-#   rising fingers, does not pass on one lucky step.
+# The placed criterion (FrankaPickEnv._placed), its thresholds read off the expert's episodes
+# (docs/studies/franka_placed.md, "The criterion's thresholds"): on the goal, as for "near"; lying
+# on the table, its centre within PLACED_HEIGHT_TOLERANCE of its resting height, so that a cube
+# held above it, propped on a finger or tipped onto an edge is not; at rest, slower than
+# PLACED_MAX_SPEED, which a carried or bouncing cube exceeds; let go, touched by no link of the
+# robot and the fingers open wider than PLACED_MIN_FINGERS, so that closed fingers beside or on
+# top of it do not count; all of it for PLACED_STEPS consecutive steps, so that a cube still
+# rocking, or nudged by the rising fingers, does not pass on one lucky step.
 PLACED_HEIGHT_TOLERANCE = 0.003
 PLACED_MAX_SPEED = 0.01
 PLACED_MIN_FINGERS = OBJECT_SIZE + 0.005
@@ -61,10 +56,8 @@ WORKSPACE_LOW = (-0.05, -0.22, 0.0)
 WORKSPACE_HIGH = (0.3, 0.22, 0.2)
 # A test-time push (`push` > 0): for PUSH_STEPS steps from a step drawn in PUSH_START, the arm's aim
 # moves `push` metres in all along a horizontal direction drawn per episode, whatever the driver
-# commands (it still opens or closes the fingers); the hand, lagging its aim, moves 55-80% of that
-# (a held arm pushed 0.1 m, seeds 0-29). The expert succeeds under the near criterion in 13 steps
-# on average and 17 at most (python -m franka_pick.demo_expert --episodes 200), so the push lands
-# while reaching, grasping or carrying.
+# commands (it still opens or closes the fingers); the hand lags its aim. PUSH_START lies within the
+# expert's episodes, so the push lands while reaching, grasping or carrying (docs/studies/franka_push.md).
 PUSH_START = (3, 12)
 PUSH_STEPS = 2
 # Colours whose grays (common.image.to_grayscale, lit from the camera) keep the parts apart in the

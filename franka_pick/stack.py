@@ -52,7 +52,7 @@ CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (0.95, 0.85, 0.2, 1.
 # (python -m bench.stack_view --model ...).
 STACK_CAMERA = Camera(target=(0.08, 0.0, 0.06), distance=0.55, yaw=0.0, pitch=-35.0, fov=45.0)
 # Episode limits by the number of cubes: at least twice the 95th percentile of the expert's
-# successful episodes, so that a student has time to recover (docs/RESULTS.md, "A tower of cubes").
+# successful episodes, so that a student has time to recover (docs/studies/stack.md).
 MAX_STEPS = {1: 80, 2: 280, 3: 450}
 # The pick variant's cube mass (lighter cubes swayed more in the fingers); twice PyBullet's default
 # friction, so that a cube lowered onto another does not slide off it.

@@ -3,7 +3,8 @@
 What `bench.run` writes between the markers of README.md and docs/RESULTS.md (bench/report.py
 `generated_parts`) must be what it would write from docs/results/results.json, so a rerun of the
 benchmark updates the docs instead of failing them. The README's other figures must be among
-RESULTS.md's. Every relative link and image in the docs must name an existing file, and an anchor
+the results pages' (RESULTS.md and the study pages under docs/studies/). Every relative link and
+image in the docs must name an existing file, and an anchor
 must name a heading of the file it points into. No training, no env.
 """
 
@@ -23,12 +24,31 @@ README = ROOT / "README.md"
 RESULTS_MD = ROOT / "docs" / "RESULTS.md"
 RESULTS_JSON = ROOT / "docs" / "results" / "results.json"
 USAGE_MD = ROOT / "docs" / "USAGE.md"
-DOCS = (README, RESULTS_MD, USAGE_MD)
+DOCS_FOLDER = (ROOT / "docs").resolve()
+STUDIES = tuple(sorted((ROOT / "docs" / "studies").glob("*.md")))
+RESULTS_PAGES = (RESULTS_MD, *STUDIES)
+DOCS = (README, USAGE_MD, *RESULTS_PAGES)
 
 FENCE = re.compile(r"^```.*?^```[^\n]*$", re.S | re.M)
 INLINE_CODE = re.compile(r"`[^`]+`")  # a code span may continue on the next line
 LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 HEADING = re.compile(r"^(#{1,6})\s+(.*?)\s*#*\s*$", re.M)
+
+
+def _results_text() -> str:
+    """The summary and every study page, one after the other."""
+    return "\n".join(page.read_text() for page in RESULTS_PAGES)
+
+
+def _results_links() -> set[str]:
+    """What the results pages link to, as paths under docs/."""
+    links = set()
+    for page in RESULTS_PAGES:
+        for target in LINK.findall(_prose(page.read_text())):
+            path = (page.parent / target.partition("#")[0]).resolve()
+            if path.is_relative_to(DOCS_FOLDER):
+                links.add(path.relative_to(DOCS_FOLDER).as_posix())
+    return links
 
 
 def _results() -> dict[str, Any]:
@@ -70,27 +90,27 @@ def test_a_rerun_rewrites_only_between_the_markers(tmp_path):
 
 
 @pytest.mark.parametrize("name", sorted(_results()))
-def test_results_md_shows_every_figure_the_bench_wrote(name):
-    links = set(LINK.findall(_prose(RESULTS_MD.read_text())))
+def test_the_results_pages_show_every_figure_the_bench_wrote(name):
+    links = _results_links()
     for figure in _results()[name]["figures"]:
         assert (RESULTS_JSON.parent / figure).is_file(), f"docs/results/{figure} is missing"
-        assert f"results/{figure}" in links, f"docs/RESULTS.md does not show results/{figure}"
+        assert f"results/{figure}" in links, f"no results page shows results/{figure}"
 
 
-def test_readme_figures_are_among_results_mds():
-    """Every k/n count and percentage the README gives is in docs/RESULTS.md, where it is explained."""
-    readme, results = _prose(README.read_text()), RESULTS_MD.read_text()
+def test_readme_figures_are_among_the_results_pages():
+    """Every k/n count and percentage the README gives is on a results page, where it is explained."""
+    readme, results = _prose(README.read_text()), _results_text()
     figures = set(re.findall(r"(?<![\w./])\d+/\d+(?![\w/])|\d+(?:\.\d+)?%", readme))
     assert figures, "the README states no results"
     missing = sorted(f for f in figures if not _contains(results, f))
-    assert not missing, f"README.md states figures that docs/RESULTS.md does not: {missing}"
+    assert not missing, f"README.md states figures that no results page does: {missing}"
 
 
 @pytest.mark.parametrize("path", sorted(ROOT.glob("docs/*.json")), ids=lambda p: p.name)
 def test_replay_outputs_in_docs_are_linked_with_their_counts(path):
     result = json.loads(path.read_text())
-    text = RESULTS_MD.read_text()
-    assert f"({path.name})" in text, f"docs/RESULTS.md does not link {path.name}"
+    text = _results_text()
+    assert path.name in _results_links(), f"no results page links {path.name}"
     assert _contains(text, f"{result['successes']}/{result['episodes']}")
 
 
