@@ -8,10 +8,8 @@ labelled, is the gate's to say (common/gates.py).
 from __future__ import annotations
 
 import contextlib
-from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass
-from enum import Enum
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -19,10 +17,12 @@ import numpy as np
 from tqdm import tqdm
 
 from common.dataset import DatasetError, load_shard
-from common.gates import Gate, NoGate, StopCollection, Turn, make_gate
+from common.gates import Gate, NoGate, StopCollection, make_gate
 from common.human import PersonGate, ScriptedPerson, TeachingWindow, open_window
+from common.minari_io import demonstrations_of, read_dataset
 from common.rollout import Actor
 from common.settings import MIN_FIRST_SAMPLES, DaggerConfig, TaskKwargs
+from common.story import StoryRecorder, counts
 from common.task import Expert, Task
 
 COLLECTION_SEED = 10_000_000  # collection episodes' seeds are drawn at or above it (see common/dagger.py)
@@ -38,6 +38,7 @@ class Collected(NamedTuple):
     takeovers: int  # times the gate handed the expert the controls (Turn.takes_over; a roll-in counts once)
     phases: dict[str, int]  # stored samples per expert phase, for an expert with phase(info); else empty
     stopped: bool  # the gate ended the collection before `steps` labels (StopCollection)
+    story: dict[str, Any] | None = None  # each sample's story (common/story.py); None for demonstrations without one
 
 
 def collect(
@@ -51,90 +52,72 @@ def collect(
     rng: np.random.Generator,
     noise: float = 0.0,
     gate: Gate | None = None,
+    expert_name: str = "expert",
 ) -> Collected:
     """Store `steps` labelled steps of pi_i = beta pi* + (1 - beta) pi_hat, restarting episodes as they end.
 
-    Whoever acts, each stored label is the expert's action on the stored image's state.
+    Whoever acts, each stored label is the expert's action on the stored image's state (common/story.py).
 
     Args:
-        env: the task's env.
-        expert: labels every state, and acts with weight (blend) or probability (switch) beta.
-        act: the current policy; never called when beta >= 1 (so None will do there).
-        beta: the expert's weight.
+        env, expert: the task's env and expert, which labels every state and acts with weight (blend)
+            or probability (switch) `beta`, beside `act`, the student (not called when beta >= 1).
         mixing: "blend" or "switch".
         steps: how many labelled steps to store.
         rng: draws episode seeds, the switch coin and the noise.
-        noise: if > 0, the executed action (never the label) is perturbed by Gaussian noise of
-            this standard deviation relative to the action bound, so that D also holds the states
-            off the expert's path from which it recovers (as in DART, Laskey et al. 2017).
-        gate: decides at each step whether the expert takes over from the mixture and whether
-            the step is labelled (common/gates.py); default: never, and always.
+        noise: if > 0, the std of Gaussian noise on the executed action, relative to its bound, so that
+            D also holds states off the expert's path (as in DART, Laskey et al. 2017).
+        gate: who acts at each step, and whether it is labelled (common/gates.py); default: the mixture, always.
+        expert_name: who the expert is in the story, "expert" or "person".
     """
     gate = gate or NoGate()
-    record = _Record(getattr(expert, "phase", None))
-    obs, info = _reset(env, gate, rng)
-    while len(record.images) < steps:
+    recorder = StoryRecorder(getattr(expert, "phase", None), expert_name)
+    obs, info = _reset(env, gate, rng, recorder)
+    while len(recorder.images) < steps:
         a_star = expert(info)
         action, w = _mixture(a_star, act, obs, info, beta=beta, mixing=mixing, rng=rng)
         try:
             turn = gate(action, a_star)
         except StopCollection:
-            return record.collected(env, stopped=True)
+            return _collected(env, recorder, beta, stopped=True)
         if turn.expert_acts:
             action, w = a_star, 1.0
-        record.step(turn, obs, a_star, info, w)
-        if noise > 0:
+        if turn.labelled:
+            recorder.sample(obs, a_star, info)
+        if noise > 0:  # on the executed action, never on the label
             action = action + rng.normal(0.0, noise, size=action.shape) * env.action_space.high
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, reward, terminated, truncated, info = env.step(action)
+        recorder.record(turn, w, (action, obs, reward, terminated, truncated, info))
         if terminated or truncated:
-            obs, info = _reset(env, gate, rng)
-    return record.collected(env, stopped=False)
+            obs, info = _reset(env, gate, rng, recorder)
+    return _collected(env, recorder, beta, stopped=False)
 
 
-def _reset(env: gym.Env, gate: Gate, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, Any]]:
-    """Start a collection episode of a seed drawn from `rng`, telling the gate."""
+def _reset(
+    env: gym.Env, gate: Gate, rng: np.random.Generator, recorder: StoryRecorder
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Start a collection episode of a seed drawn from `rng`, telling the gate and the story."""
     seed = int(rng.integers(COLLECTION_SEED, 2**31 - 1))
     gate.reset(seed)
+    recorder.reset(seed)
     return env.reset(seed=seed)
 
 
-class _Record:
-    """What a collection stored and played so far.
-
-    Args:
-        phase_of: the expert's phase(info), to count the stored samples per phase; None counts none.
-    """
-
-    def __init__(self, phase_of: Callable[[dict[str, Any]], Enum] | None) -> None:
-        self.phase_of = phase_of
-        self.images: list[np.ndarray] = []
-        self.labels: list[np.ndarray] = []
-        self.phases: Counter[str] = Counter()
-        self.share, self.played, self.takeovers = 0.0, 0, 0
-
-    def step(self, turn: Turn, obs: np.ndarray, a_star: np.ndarray, info: dict[str, Any], weight: float) -> None:
-        """Take in a step played on `turn`, whose executed action had the expert's weight `weight`."""
-        self.takeovers += turn.takes_over
-        if turn.labelled:
-            self.images.append(obs)
-            self.labels.append(a_star)
-            if self.phase_of is not None:
-                self.phases[self.phase_of(info).value] += 1
-        self.share += weight
-        self.played += 1
-
-    def collected(self, env: gym.Env, stopped: bool) -> Collected:
-        """The collection so far, as arrays of the env's shapes."""
-        shape, width = env.observation_space.shape, env.action_space.shape
-        return Collected(
-            np.stack(self.images) if self.images else np.empty((0, *shape), np.uint8),
-            np.stack(self.labels).astype(np.float32) if self.labels else np.empty((0, *width), np.float32),
-            self.share / max(self.played, 1),
-            self.played,
-            self.takeovers,
-            dict(self.phases),
-            stopped,
-        )
+def _collected(env: gym.Env, recorder: StoryRecorder, beta: float, stopped: bool) -> Collected:
+    """The collection's samples as arrays of the env's shapes, with their story and the counts read off it."""
+    shape, width = env.observation_space.shape, env.action_space.shape
+    story = recorder.story(shape, width[0], beta)
+    counted = counts(story)
+    images, labels = recorder.images, recorder.labels
+    return Collected(
+        np.stack(images) if images else np.empty((0, *shape), np.uint8),
+        np.stack(labels).astype(np.float32) if labels else np.empty((0, *width), np.float32),
+        counted["expert_share"],
+        counted["env_steps"],
+        counted["takeovers"],
+        counted["phases"],
+        stopped,
+        story,
+    )
 
 
 def _mixture(
@@ -157,17 +140,21 @@ def _mixture(
 
 
 def demonstrations(path: str, task: Task, env: gym.Env) -> Collected:
-    """A shard of `task`'s demonstrations (any run's, e.g. a person's) as one iteration's collection."""
+    """`task`'s demonstrations as one iteration's collection: a shard (any run's, e.g. a person's), or a
+    Minari dataset (a folder, or an id in the Minari root) of the task's spaces."""
     space = env.action_space
-    shard = load_shard(
-        path, task.name, env.observation_space.shape, space.shape[0], action_bounds=(space.low, space.high)
-    )
-    images, labels = shard["images"], shard["actions"]
+    if Path(path).is_file():
+        shard = load_shard(
+            path, task.name, env.observation_space.shape, space.shape[0], action_bounds=(space.low, space.high)
+        )
+        images, labels, story = shard["images"], shard["actions"], shard["story"]
+    else:
+        images, labels, story = demonstrations_of(read_dataset(path), path, env)
     if len(images) < MIN_FIRST_SAMPLES:
         raise DatasetError(
             f"{path}: {len(images)} demonstration(s); iteration 1 needs {MIN_FIRST_SAMPLES} or more to train on"
         )
-    return Collected(images, labels, expert_share=1.0, env_steps=0, takeovers=0, phases={}, stopped=False)
+    return Collected(images, labels, 1.0, 0, 0, {}, False, story)
 
 
 @dataclass
@@ -207,6 +194,7 @@ class Teacher:
             rng=rng,
             noise=cfg.explore_noise,
             gate=self.gate,
+            expert_name="expert" if self.window is None else "person",
         )
 
 

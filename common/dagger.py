@@ -169,7 +169,9 @@ class DaggerRun:
             collected = self.teacher.collect(iteration, policy_actor(self.policy, self.device), beta, rng)
             self.stopped = collected.stopped
             if len(collected.images):
-                self.shard_digest = self.dataset.aggregate(iteration, collected.images, collected.labels)
+                self.shard_digest = self.dataset.aggregate(
+                    iteration, collected.images, collected.labels, collected.story
+                )
         return collected
 
     def train(self, iteration: int, generator: torch.Generator) -> dict[str, float]:
@@ -303,7 +305,7 @@ def run_name(task: Task, cfg: DaggerConfig) -> str:
     """The task and every setting that differs from the task's defaults, e.g. franka_pick-beta_base=0.3-seed=1."""
     settings = identifying_settings(cfg)
     if cfg.demos:  # by content, as in the run's identity
-        settings["demos"] = settings["demos"].removeprefix("sha256:")[:12]
+        settings["demos"] = settings["demos"].split(":")[-1][:12]
     return "-".join([task.name, *(f"{k}={v}" for k, v in settings.items())])
 
 

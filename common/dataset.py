@@ -18,7 +18,8 @@ import numpy as np
 
 from common.fileio import atomic_write_bytes
 
-SHARD_FORMAT = "dagger-shard/2"
+SHARD_FORMAT = "dagger-shard/3"  # /2 had no story; it still loads
+READABLE_FORMATS = ("dagger-shard/2", SHARD_FORMAT)
 ActionBounds = tuple[np.ndarray, np.ndarray]
 """The (low, high) of an action space: every expert label lies between them."""
 SHARD_GLOB = "iter_*.pkl"
@@ -62,7 +63,13 @@ def digest(data: bytes) -> str:
 
 
 def save_shard(
-    path: str | Path, task: str, iteration: int, images: np.ndarray, actions: np.ndarray, run_id: str = ""
+    path: str | Path,
+    task: str,
+    iteration: int,
+    images: np.ndarray,
+    actions: np.ndarray,
+    run_id: str = "",
+    story: dict[str, Any] | None = None,
 ) -> bytes:
     """Atomically write one iteration's samples.
 
@@ -73,6 +80,7 @@ def save_shard(
         images: uint8 array (n, C, H, W).
         actions: float32 array (n, action_dim): the expert's labels.
         run_id: the digest of the settings of the run that collected them, checked on load.
+        story: each sample's story (common/story.py), or None where none is known.
 
     Returns:
         The shard's bytes.
@@ -88,6 +96,7 @@ def save_shard(
         "run": run_id,
         "images": np.ascontiguousarray(images),
         "actions": np.ascontiguousarray(actions, dtype=np.float32),
+        "story": story,
     }
     data = pickle.dumps(payload, protocol=5)
     atomic_write_bytes(path, data)
@@ -123,13 +132,13 @@ def load_shard(
     shard = _unpickle(path, expected)
     if shard.get("task") != task:
         raise DatasetError(f"{path}: shard of task {shard.get('task')!r}, this run is {task!r}")
-    _check_arrays(path, shard.get("images"), shard.get("actions"), image_shape, action_dim)
+    check_arrays(path, shard.get("images"), shard.get("actions"), image_shape, action_dim)
     if expected is not None and (shard.get("run"), shard.get("iteration")) != (expected.run_id, expected.iteration):
         raise DatasetError(
             f"{path}: shard of iteration {shard.get('iteration')} of another run, expected iteration "
             f"{expected.iteration} of this one"
         )
-    _check_labels(path, shard["actions"], action_bounds)
+    check_labels(path, shard["actions"], action_bounds)
     return shard
 
 
@@ -147,12 +156,13 @@ def _unpickle(path: Path, expected: ShardIdentity | None) -> dict:
         raise DatasetError(f"{path}: not a safe dataset shard ({e})") from None
     except Exception as e:  # truncated or random bytes surface as many exception types
         raise DatasetError(f"{path}: corrupt dataset shard ({type(e).__name__})") from None
-    if not isinstance(shard, dict) or shard.get("format") != SHARD_FORMAT:
+    if not isinstance(shard, dict) or shard.get("format") not in READABLE_FORMATS:
         raise DatasetError(f"{path}: not a dataset shard (format {SHARD_FORMAT} expected)")
+    shard.setdefault("story", None)
     return shard
 
 
-def _check_arrays(path: Path, images: Any, actions: Any, image_shape: tuple[int, ...], action_dim: int) -> None:
+def check_arrays(path: Path, images: Any, actions: Any, image_shape: tuple[int, ...], action_dim: int) -> None:
     """Raise DatasetError unless the images are uint8 of `image_shape` and the labels floats, one per image."""
     if not isinstance(images, np.ndarray) or images.dtype != np.uint8 or images.shape[1:] != tuple(image_shape):
         got = getattr(images, "shape", None)
@@ -164,7 +174,7 @@ def _check_arrays(path: Path, images: Any, actions: Any, image_shape: tuple[int,
         raise DatasetError(f"{path}: labels of type {actions.dtype}, expected floating-point numbers")
 
 
-def _check_labels(path: Path, actions: np.ndarray, action_bounds: ActionBounds | None) -> None:
+def check_labels(path: Path, actions: np.ndarray, action_bounds: ActionBounds | None) -> None:
     """Raise DatasetError unless every label is finite and, given bounds, within them."""
     if not np.all(np.isfinite(actions)):
         raise DatasetError(f"{path}: labels that are not finite")
@@ -215,14 +225,16 @@ class AggregatedDataset:
     def __len__(self) -> int:
         return self._size
 
-    def aggregate(self, iteration: int, images: np.ndarray, actions: np.ndarray) -> str:
-        """D <- D u D_i: write iteration `iteration`'s shard and add its samples.
+    def aggregate(
+        self, iteration: int, images: np.ndarray, actions: np.ndarray, story: dict[str, Any] | None = None
+    ) -> str:
+        """D <- D u D_i: write iteration `iteration`'s shard, with its samples' story, and add its samples.
 
         Returns:
             The shard file's digest.
         """
         path = shard_path(self.data_dir, iteration)
-        data = save_shard(path, self.task, iteration, images, actions, self.run_id)
+        data = save_shard(path, self.task, iteration, images, actions, self.run_id, story)
         self.nbytes += len(data)
         self._append(images, actions)
         return digest(data)

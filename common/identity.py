@@ -45,8 +45,18 @@ def identifying_settings(cfg: Any) -> dict[str, Any]:
     ignored = set(RESUME_MAY_CHANGE + PATH_SETTINGS)
     kept = {k: v for k, v in asdict(cfg).items() if k not in ignored and v != base[k]}
     if kept.get("demos"):
-        kept["demos"] = "sha256:" + digest(Path(cfg.demos).read_bytes())
+        kept["demos"] = demos_digest(cfg.demos)
     return kept
+
+
+def demos_digest(demos: str) -> str:
+    """What stands for --demos in the identity: a shard's file digest, a Minari dataset's decoded arrays' digest
+    (its files' bytes vary from one writing to the next)."""
+    if Path(demos).is_file():
+        return "sha256:" + digest(Path(demos).read_bytes())
+    from common.minari_io import decoded_digest, read_dataset  # Minari is an optional extra
+
+    return "minari-sha256:" + decoded_digest(read_dataset(demos), demos)
 
 
 def baselines(config: type) -> dict[str, Any]:

@@ -31,6 +31,7 @@ MIN_FIRST_SAMPLES = 2
 # to about 1/128 of the map in bfloat16, untested.
 PRECISIONS = ("fp32", "bf16")
 DEVICES = re.compile(r"auto|cpu|cuda(:[0-9]+)?")
+MINARI_ID = re.compile(r"(?:[\w:.-]+/)*[\w:.-]+-v\d+")  # a Minari dataset id: (namespace/)name-vN
 
 
 def check_device(name: str) -> None:
@@ -92,8 +93,8 @@ class CollectionSettings:
         check_range(self, 1, 10_000, "gate_hold")
         check_range(self, 0, 10_000, "rollin_steps")
         check_range(self, 0, 1000, "fps")
-        if self.demos and not Path(self.demos).is_file():
-            raise ValueError(f"--demos: {self.demos} is not a file")
+        if self.demos and not (Path(self.demos).exists() or MINARI_ID.fullmatch(self.demos)):
+            raise ValueError(f"--demos: {self.demos} is no file, no folder and no Minari dataset id")
         # A task's default gate gives way to the person's; any other gate or roll-in is refused.
         fields = type(self).__dataclass_fields__
         gated = any(getattr(self, name) != fields[name].default for name in ("gate_threshold", "rollin_steps"))

@@ -114,6 +114,8 @@ class Task:
             timed against make_env by the benchmark (bench/env_speed.py); None times nothing.
         breakdown: env -> a Breakdown of its episodes' failures; None: the task has no kinds of
             failure beyond its outcomes (success, collision, timeout).
+        env_id: the gymnasium id make_env is registered under, which a Minari dataset of the task
+            names so that `recover_environment()` builds its env; "" for none.
     """
 
     name: str
@@ -130,6 +132,7 @@ class Task:
     draw_world: Callable[[Axes], float] | None = None
     speed_reference: Callable[[int], gym.Env] | None = None
     breakdown: Callable[[gym.Env], Breakdown] | None = None
+    env_id: str = ""
 
     def config(self) -> type[DaggerConfig]:
         """The training script's Config: the task's default settings."""

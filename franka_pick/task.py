@@ -269,6 +269,7 @@ def breakdown(env: FrankaPickEnv) -> FailureBreakdown | StackBreakdown:
 
 TASK = Task(
     name="franka_pick",
+    env_id="FrankaPick-v0",
     make_env=make_env,
     make_expert=make_expert,
     make_policy=build_policy,

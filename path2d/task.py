@@ -79,6 +79,7 @@ def draw_world(ax: Axes) -> float:
 
 TASK = Task(
     name="path2d",
+    env_id="Path2D-v0",
     make_env=Path2DEnv,
     make_expert=make_expert,
     make_policy=build_policy,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from tiny_run import tiny_config
 
-import common.dagger as dagger
+import common.collection as collection
 from common.collection import collect
 from common.dagger import run_dagger
 from common.human import PersonGate, ScriptedPerson, TeachingWindow, open_window
@@ -87,11 +87,11 @@ def test_a_run_taught_by_a_quitting_person_saves_the_iteration_and_resumes(tmp_p
         return make
 
     settings = dict(expert="human", beta_schedule="constant", beta_base=0.0, fps=0.0, iterations=3)
-    monkeypatch.setattr(dagger, "open_window", scripted(quit_after=60))  # in the second iteration
+    monkeypatch.setattr(collection, "open_window", scripted(quit_after=60))  # in the second iteration
     rows = run_dagger(TASK, tiny_config(tmp_path, **settings))
     assert [r["iteration"] for r in rows] == [1, 2]
     assert rows[0]["samples_added"] == 40 and 0 < rows[1]["samples_added"] < 40, "what was labelled is kept"
-    monkeypatch.setattr(dagger, "open_window", scripted(quit_after=0))
+    monkeypatch.setattr(collection, "open_window", scripted(quit_after=0))
     rows = run_dagger(TASK, tiny_config(tmp_path, resume=True, **settings))
     assert [r["iteration"] for r in rows] == [1, 2, 3] and rows[2]["samples_added"] == 40
     assert all(r["takeovers"] > 0 for r in rows)
@@ -154,7 +154,7 @@ def _scripted_window(monkeypatch, script):
         window.before_step = script(TASK.make_expert(window.env))
         return window
 
-    monkeypatch.setattr(dagger, "open_window", make)
+    monkeypatch.setattr(collection, "open_window", make)
 
 
 SCRIPTED = dict(expert="scripted", beta_schedule="constant", beta_base=0.0, fps=0.0, iterations=3)

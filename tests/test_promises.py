@@ -93,7 +93,7 @@ REFUSED_STARTS = {
     ),
     "an unknown device": (None, ["--device", "cudax"], "--device must be auto, cpu, cuda or cuda:N"),
     "a flag with no effect": (None, ["--gate-hold", "3"], "--gate-hold has no effect without a gate"),
-    "missing demos": (None, ["--demos", "{tmp}/none.pkl"], "is not a file"),
+    "missing demos": (None, ["--demos", "{tmp}/none.pkl"], "is no file, no folder and no Minari dataset id"),
     "demos of another task": (
         lambda tmp: _shard(tmp / "demo.pkl", task="franka_pick"),
         ["--demos", "{tmp}/demo.pkl"],
