@@ -27,7 +27,7 @@ from common.dagger import dagger_main
 from common.settings import DaggerConfig, TaskKwargs
 from franka_pick.env import MAX_STEPS, SUCCESS_MODES
 from franka_pick.scene import GOAL_MODES
-from franka_pick.stack import MAX_CUBES
+from franka_pick.stack import MAX_CUBES, VIEWS
 from franka_pick.task import TASK, VARIANTS
 
 
@@ -97,7 +97,8 @@ class Config(DaggerConfig):
         return ineffective
 
     def task_kwargs(self) -> TaskKwargs:
-        """The env's image size, start range, success radius and criterion, variant, goal mode; the CNN's image size."""
+        """The env's image size, start range, success radius and criterion, variant, goal mode; the CNN's image size
+        and, for the stack's two views, its input channels."""
         env = {
             "image_size": self.image_size,
             "obj_range": self.obj_range,
@@ -107,7 +108,8 @@ class Config(DaggerConfig):
             "success": self.success,
             **({"cubes": self.cubes} if self.variant == "stack" else {}),
         }
-        return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size})
+        views = {"in_channels": VIEWS} if self.variant == "stack" else {}
+        return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size, **views})
 
 
 def main() -> None:

@@ -23,8 +23,10 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, NamedTuple
 
+import gymnasium as gym
 import numpy as np
 
+from common.image import to_grayscale
 from franka_pick.env import MAX_EE_STEP, PLACED_MAX_SPEED, PLACED_MIN_FINGERS, PLACED_STEPS, Camera, FrankaPickEnv
 from franka_pick.expert import FSMExpert, Phase
 from franka_pick.scene import DEFAULT_GOAL, GOAL_RGBA, OBJECT_SIZE, Task, p
@@ -45,12 +47,16 @@ DISTANCE_THRESHOLD = 0.05  # the goal square's half width by default, as the pic
 # from the hand's, the goal's and the table's (python -m bench.stack_view prints them). An orange
 # third cube was as gray as the green one at its edges.
 CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (0.95, 0.85, 0.2, 1.0))
-# The policy's camera for a tower: from the -y side, looking along +y, where the tower's height,
-# the loose cubes and the fingers are in view and the arm spans the image's width instead of
-# coming between the camera and the table. From beyond the goal the hand over the tower hides the
-# loose cubes behind it; from the front left a student's arm, raised, filled the image
-# (python -m bench.stack_view --model ...).
+# The policy sees the tower through two cameras, one image each (VIEWS channels). From the -y side,
+# looking along +y, the tower's height, the loose cubes and the fingers are in view and the arm
+# spans the image's width instead of coming between the camera and the table; but a cube's y is
+# its depth there, so a hand beside a cube looks as if it held it. The pick variant's camera,
+# beyond the goal, sees y across its image and x down it, and the hand over the tower hides the
+# loose cubes behind it, which the side view shows. From the front left a student's raised arm
+# filled the image (python -m bench.stack_view --model ...).
 STACK_CAMERA = Camera(target=(0.08, 0.0, 0.06), distance=0.55, yaw=0.0, pitch=-35.0, fov=45.0)
+SECOND_CAMERA = Camera()
+VIEWS = 2
 # Episode limits by the number of cubes: at least twice the 95th percentile of the expert's
 # successful episodes, so that a student has time to recover (docs/studies/stack.md).
 MAX_STEPS = {1: 80, 2: 280, 3: 450}
@@ -199,7 +205,7 @@ def cube_name(k: int) -> str:
 
 
 class FrankaStackEnv(FrankaPickEnv):
-    """Stack N cubes into a tower on the goal square, seen through the pick variant's camera.
+    """Stack N cubes into a tower on the goal square, seen through two cameras (STACK_CAMERA, SECOND_CAMERA).
 
     Success: all N cubes stacked (tower_height), every cube slower than PLACED_MAX_SPEED, touched
     by no link of the robot, the fingers open wider than PLACED_MIN_FINGERS, for PLACED_STEPS
@@ -218,6 +224,14 @@ class FrankaStackEnv(FrankaPickEnv):
         self.cubes = int(cubes)
         kwargs.setdefault("camera", STACK_CAMERA)
         super().__init__(max_steps=MAX_STEPS[self.cubes] if max_steps is None else max_steps, **kwargs)
+        second = SECOND_CAMERA
+        self._views["second"] = (second.view_matrix(), second.projection_matrix(), second.light_direction())
+        self.observation_space = gym.spaces.Box(0, 255, (VIEWS, self.image_size, self.image_size), np.uint8)
+
+    def _get_obs(self) -> np.ndarray:
+        """The policy camera's gray image over the second camera's, (VIEWS, size, size)."""
+        views = [to_grayscale(self._camera_image(self.image_size, view)) for view in ("policy", "second")]
+        return np.concatenate(views)
 
     def _make_scene(self, obj_range: float, distance_threshold: float, variant: str, goal_mode: str) -> StackScene:
         if goal_mode != "fixed":
