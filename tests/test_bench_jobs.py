@@ -116,7 +116,7 @@ def test_quick_sets_what_the_command_line_leaves_at_its_default():
 
 
 def test_jobs_default_to_the_cores_over_the_threads_per_run(monkeypatch):
-    monkeypatch.setattr(run, "usable_cores", lambda: 8)
+    monkeypatch.setattr(bench_settings, "usable_cores", lambda: 8)
     assert bench_settings.Config().jobs == 8 and bench_settings.Config(threads_per_run=3).jobs == 2
     assert bench_settings.Config(threads_per_run=16).jobs == 1 and bench_settings.Config(jobs=5).jobs == 5
     with pytest.raises(ValueError, match="--jobs is for this machine"):

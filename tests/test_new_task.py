@@ -91,7 +91,7 @@ FILES = {
 
         from common.cli import new_default
         from common.dagger import dagger_main
-from common.settings import DaggerConfig
+        from common.settings import DaggerConfig
         from reach.task import TASK
 
 
