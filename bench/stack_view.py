@@ -11,7 +11,8 @@ share of the image over the expert's episodes and, with --model, over that check
 that fills the image leaves the policy nothing to act on. The camera does not change the physics,
 so each episode is played once, under the stack's camera, and its actions are replayed under the
 others. With --figure it draws, one row per camera, the images of one expert episode at its start,
-twice while a cube is carried and at its end.
+twice while a cube is carried and at its end. With --step-cost it times an Adam step of the CNN on
+one view and on the stack's two.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from common.cli import quiet_interrupt
 
 quiet_interrupt(__name__)  # Ctrl-C while the imports below load ends quietly
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +37,7 @@ from common.checkpoint import load_policy
 from common.cli import arg, check_range, guarded, parse_config
 from common.fileio import atomic_write_bytes, check_writable, output_of
 from common.image import to_grayscale
+from common.process import torch_threads
 from common.rollout import Actor, expert_actor, policy_actor
 from franka_pick.env import Camera
 from franka_pick.stack import MAX_CUBES, STACK_CAMERA, FrankaStackEnv
@@ -58,10 +61,12 @@ class Config:
     model: str = arg("", "also read the arm's share on the states this stack checkpoint drives to")
     model_camera: str = arg("side", "the camera --model was trained with", choices=tuple(CAMERAS))
     figure: str = arg("", "also draw one expert episode's images from every camera into this PNG")
+    step_cost: int = arg(0, "also time this many Adam steps of the stack's CNN, on one view and on its two")
 
     def __post_init__(self) -> None:
         check_range(self, 1, MAX_CUBES, "cubes")
         check_range(self, 1, 1000, "seeds")
+        check_range(self, 0, 100_000, "step_cost")
         if self.figure:
             check_writable(self.figure, "--figure")
 
@@ -145,6 +150,26 @@ def print_robot_shares(cfg: Config) -> None:
             )
 
 
+def step_seconds(views: int, steps: int, batch_size: int = 64) -> float:
+    """Seconds per Adam step of the Franka CNN on minibatches of `views`-channel images, one thread."""
+    from common.train import trainable
+
+    torch.manual_seed(0)
+    policy = TASK.make_policy(image_size=64, in_channels=views)
+    optimizer = trainable(policy, torch.device("cpu"), 1e-4, "fp32")
+    x = torch.randint(0, 256, (batch_size, views, 64, 64), dtype=torch.uint8)
+    y = torch.zeros(batch_size, 4)
+    with torch_threads(1):
+        for step in range(steps + 5):  # 5 warm-up steps
+            if step == 5:
+                start = time.perf_counter()
+            loss = torch.nn.functional.mse_loss(policy(x), y)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+    return (time.perf_counter() - start) / steps
+
+
 def main(argv: list[str] | None = None) -> None:
     cfg = parse_config(Config, __doc__.splitlines()[0], argv, prog=PROG)
     env = make_env(variant="stack", cubes=cfg.cubes)
@@ -153,6 +178,9 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{name:<14} 5%: {low:5.0f}  median: {median:5.0f}  95%: {high:5.0f}")
     env.close()
     print_robot_shares(cfg)
+    if cfg.step_cost:
+        one, two = (step_seconds(views, cfg.step_cost) for views in (1, 2))
+        print(f"\nan Adam step on 64 images, one thread: 1 view {one * 1e3:.1f} ms, 2 views {two * 1e3:.1f} ms")
     if cfg.figure:
         import imageio.v3 as iio
 
