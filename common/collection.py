@@ -39,6 +39,7 @@ class Collected(NamedTuple):
     phases: dict[str, int]  # stored samples per expert phase, for an expert with phase(info); else empty
     stopped: bool  # the gate ended the collection before `steps` labels (StopCollection)
     story: dict[str, Any] | None = None  # each sample's story (common/story.py); None for demonstrations without one
+    expert_steps: int = 0  # steps the expert (or the person) drove alone: its effort, beside its labels
 
 
 def collect(
@@ -117,6 +118,7 @@ def _collected(env: gym.Env, recorder: StoryRecorder, beta: float, stopped: bool
         counted["phases"],
         stopped,
         story,
+        counted["expert_steps"],
     )
 
 

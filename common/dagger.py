@@ -272,6 +272,8 @@ def _row(
         "samples_added": len(collected.images),
         "env_steps": collected.env_steps,
         "takeovers": collected.takeovers,
+        "expert_labels": len(collected.images),  # the expert's effort: what it labelled and what it drove
+        "expert_steps": collected.expert_steps,
         **{f"samples_{phase}": n for phase, n in sorted(collected.phases.items())},
         "dataset_samples": len(dataset),
         "dataset_bytes": dataset.nbytes,

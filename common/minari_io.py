@@ -197,5 +197,5 @@ def _story(parts: list[dict[str, np.ndarray]], dataset: Any, width: int) -> dict
         "phases": (),
         "actors": ACTORS,
         "beta": 1.0,
-        "skipped": {"steps": 0, "weight": 0.0, "takeovers": 0},
+        "skipped": {"steps": 0, "weight": 0.0, "takeovers": 0, "expert_steps": 0},
     }

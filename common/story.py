@@ -71,7 +71,7 @@ class StoryRecorder:
         self.phases: list[str] = []
         self.segment_last: list[int] = []
         self.segment_next: list[np.ndarray] = []
-        self.skipped = {"steps": 0, "weight": 0.0, "takeovers": 0}
+        self.skipped = {"steps": 0, "weight": 0.0, "takeovers": 0, "expert_steps": 0}
         self.seed, self.step_in_episode, self.episode_start = UNKNOWN, 0, 0
         self._next: np.ndarray | None = None  # the observation after the last stored step, while its segment is open
         self._phase = UNKNOWN  # of the state just stored
@@ -103,6 +103,7 @@ class StoryRecorder:
             self.skipped["steps"] += 1
             self.skipped["weight"] += weight
             self.skipped["takeovers"] += int(turn.takes_over)
+            self.skipped["expert_steps"] += int(ACTORS[actor_of(weight, turn.expert_acts, self.expert)] == self.expert)
         else:
             row = {
                 "episode": self.seed,
@@ -163,8 +164,10 @@ class StoryRecorder:
 
 def counts(story: dict[str, Any]) -> dict[str, Any]:
     """What an iteration's metrics count, from its story: the expert's share of the env steps, the steps
-    played, the takeovers and the stored samples per expert phase."""
+    played, the takeovers, the stored samples per expert phase, and the expert's effort: its labels
+    and the steps it drove alone."""
     columns, skipped = story["columns"], story["skipped"]
+    drove = np.isin(columns["actor"], [ACTORS.index("expert"), ACTORS.index("person")])
     share = 0.0
     for weight in columns["weight"].tolist():  # in step order, as the collection summed it
         share += weight
@@ -175,4 +178,6 @@ def counts(story: dict[str, Any]) -> dict[str, Any]:
         "env_steps": played,
         "takeovers": int(columns["takes_over"].sum()) + skipped["takeovers"],
         "phases": {story["phases"][k]: int(n) for k, n in zip(*np.unique(phases, return_counts=True), strict=True)},
+        "expert_labels": len(columns["weight"]),
+        "expert_steps": int(drove.sum()) + skipped.get("expert_steps", 0),
     }

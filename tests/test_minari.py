@@ -59,6 +59,8 @@ def test_the_story_accounts_for_every_sample_and_gives_the_metrics(runs, task):
         counted = counts(story)
         assert counted["takeovers"] == row["takeovers"] and counted["env_steps"] == row["env_steps"]
         assert counted["expert_share"] == row["expert_share"]
+        assert row["expert_labels"] == n and row["expert_steps"] == counted["expert_steps"]
+        assert counted["expert_steps"] == int((columns["actor"] == ACTORS.index("expert")).sum())
         assert {f"samples_{k}": v for k, v in counted["phases"].items()} == {
             k: v for k, v in row.items() if k.startswith("samples_") and k != "samples_added"
         }
