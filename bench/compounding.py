@@ -26,7 +26,7 @@ import re
 from dataclasses import dataclass
 
 from bench.stats import wilson_interval
-from common.cli import arg, guarded, parse_config
+from common.cli import arg, run_script
 from common.fileio import check_writable, output_of
 from common.plots import save_png, subplots
 from franka_pick.stack import MAX_CUBES
@@ -65,8 +65,8 @@ def points(path: str) -> tuple[int, dict[str, tuple[int, int]]]:
     return cubes, drivers
 
 
-def main(argv: list[str] | None = None) -> None:
-    cfg = parse_config(Config, __doc__.splitlines()[0], argv, prog=PROG)
+def draw(cfg: Config) -> None:
+    """Print the table and draw the figure."""
     table = dict(sorted(points(path) for path in cfg.results.split(",")))
     names = list(dict.fromkeys(name for drivers in table.values() for name in drivers))
     print(f"{'cubes':<6} " + " ".join(f"{name:<28}" for name in names))
@@ -95,5 +95,9 @@ def main(argv: list[str] | None = None) -> None:
     print(f"wrote {cfg.figure}")
 
 
+def main() -> None:
+    run_script(Config, __doc__.splitlines()[0], PROG, draw, (ValueError, OSError))
+
+
 if __name__ == "__main__":
-    guarded(main, (ValueError, OSError), PROG)
+    main()

@@ -34,7 +34,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from common.cli import arg, guarded, parse_config
+from common.cli import arg, run_script
 from common.dataset import DatasetError, ShardIdentity, digest, load_shard, shard_path
 from common.minari_io import episode_buffers, minari, minari_root
 from common.run_files import MANIFEST_FILE, read_manifest
@@ -138,10 +138,9 @@ def export(cfg: Config) -> None:
     )
 
 
-def main(argv: list[str] | None = None) -> None:
-    cfg = parse_config(Config, __doc__.splitlines()[0], argv, prog=PROG)
-    export(cfg)
+def main() -> None:
+    run_script(Config, __doc__.splitlines()[0], PROG, export, (ValueError, OSError, DatasetError))
 
 
 if __name__ == "__main__":
-    guarded(main, (ValueError, OSError, DatasetError), PROG)
+    main()

@@ -199,3 +199,19 @@ def test_a_foreign_truncated_or_missing_dataset_is_refused_in_one_line_with_noth
     data = next((root / "user" / "apf64-v0" / "data").glob("*.hdf5"))
     data.write_bytes(data.read_bytes()[: os.path.getsize(data) // 2])
     refused("user/apf64-v0", "apf64-v0")
+
+
+def test_an_export_that_cannot_be_made_is_one_line_and_leaves_nothing(runs, tmp_path):
+    cfg = runs["path2d"]
+    root = tmp_path / "root"
+
+    def refused(*args, message):
+        result = run_main("common.export", *args)
+        assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr, result.stderr
+
+    refused(cfg.data_dir, "--minari", "no version", "--minari-root", root, message="Malformed dataset ID")
+    refused(tmp_path, "--minari", "user/set-v0", "--minari-root", root, message="no run manifest found")
+    assert not (root / "user").exists()
+    assert run_main("common.export", cfg.data_dir, "--minari", "user/set-v0", "--minari-root", root).returncode == 0
+    refused(cfg.data_dir, "--minari", "user/set-v0", "--minari-root", root, message="exists; choose another id")
+    assert sorted(p.name for p in root.iterdir()) == ["user"], "no staging folder is left behind"
