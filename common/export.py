@@ -27,8 +27,10 @@ quiet_interrupt(__name__)  # Ctrl-C while the imports below load ends quietly
 
 import json
 import shutil
+import subprocess
 import tempfile
 import time
+import warnings
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
@@ -39,7 +41,7 @@ from common.dataset import DatasetError, ShardIdentity, digest, load_shard, shar
 from common.minari_io import episode_buffers, minari, minari_root
 from common.run_files import MANIFEST_FILE, read_manifest
 from common.settings import TaskKwargs
-from common.task import Task, load_task
+from common.task import ROOT, Task, load_task
 
 PROG = "python -m common.export"
 
@@ -52,6 +54,8 @@ class Config:
     minari: str = arg("", "the dataset's id, (namespace/)name-vN, e.g. dagger/franka_pick-v0")
     minari_root: str = arg("", "Minari's datasets folder (empty: Minari's own, MINARI_DATASETS_PATH or ~/.minari)")
     models_dir: str = arg("", "the run's models folder, where its run.json is (empty: found beside --data-dir)")
+    author: str = arg("", "the dataset's author, for its metadata")
+    author_email: str = arg("", "the author's email, for its metadata")
 
     def __post_init__(self) -> None:
         if not self.minari:
@@ -98,6 +102,17 @@ def read_run(data_dir: Path, models_dir: str) -> tuple[Task, dict[str, Any], Pat
     return task, manifest, folder / MANIFEST_FILE, shards, env
 
 
+def code_permalink() -> str | None:
+    """The commit of this checkout, where it is one: the code that wrote the dataset."""
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True, timeout=10
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return f"git commit {commit}"
+
+
 def export(cfg: Config) -> None:
     """Write the dataset and print what it holds."""
     start = time.perf_counter()
@@ -111,17 +126,23 @@ def export(cfg: Config) -> None:
             raise ValueError(f"--minari: {target} exists; choose another id or delete it")
         root.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=root, prefix=".export-") as staging, minari_root(staging):
-            module.create_dataset_from_buffers(
-                cfg.minari,
-                buffers,
-                env=spec,
-                observation_space=env.observation_space,
-                action_space=env.action_space,
-                algorithm_name="DAgger",
-                description=f"DAgger's aggregated dataset D of a {task.name} run, exported by {PROG}",
-                data_format="hdf5",
-                jpeg_encoding=False,
-            )
+            with warnings.catch_warnings():  # Minari asks for an author, which is the user's to give
+                warnings.filterwarnings("ignore", message="`author", category=UserWarning)
+                module.create_dataset_from_buffers(
+                    cfg.minari,
+                    buffers,
+                    env=spec,
+                    eval_env=spec,
+                    code_permalink=code_permalink(),
+                    author=cfg.author or None,
+                    author_email=cfg.author_email or None,
+                    observation_space=env.observation_space,
+                    action_space=env.action_space,
+                    algorithm_name="DAgger",
+                    description=f"DAgger's aggregated dataset D of a {task.name} run, exported by {PROG}",
+                    data_format="hdf5",
+                    jpeg_encoding=False,
+                )
             dataset = module.MinariDataset(Path(staging) / cfg.minari / "data")
             manifest_sha256 = digest(manifest_path.read_bytes())
             run = {"task": task.name, "settings": manifest["config"], "manifest_sha256": manifest_sha256}
