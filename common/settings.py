@@ -122,7 +122,7 @@ class DaggerConfig(CollectionSettings):
     precision: str = arg(
         "fp32",
         "fp32, or bf16: training passes in bfloat16 autocast, channels-last, fused Adam (fast where the CPU "
-        "has bfloat16 instructions, slower where it has not; see common/train.py)",
+        "has bfloat16 instructions, slower where it has not; see PRECISIONS in common/settings.py)",
         choices=PRECISIONS,
     )
     augment_shift: int = arg(0, "translate each training image by up to this many pixels (0: off)")
