@@ -87,7 +87,7 @@ def draw(cfg: Config) -> None:
         (line,) = ax.plot(xs, rates, marker="o", label=name, linestyle="--" if name == "expert" else "-")
         ax.fill_between(xs, [lo for lo, _ in intervals], [hi for _, hi in intervals], color=line.get_color(), alpha=0.2)
     ax.set(xlabel="cubes in the tower", ylabel="test success rate", ylim=(-0.05, 1.05), xticks=list(table))
-    ax.set_title("franka_pick --variant stack: success against the horizon, equal labels per cube")
+    ax.set_title("the tower: test success, equal labels per cube")
     ax.grid(True)
     ax.legend()
     with output_of("--figure", cfg.figure):
