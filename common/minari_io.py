@@ -5,8 +5,8 @@ read. Images stay exact: datasets are written without Minari's JPEG encoding. On
 one segment of a shard's story (common/story.py): a collected episode, or its part in one
 iteration. Its observations are the stored images and the observation after the segment's last
 step; its actions are the labels, the expert's actions; the executed action, the actor, the
-iteration, beta and the rest of each sample's story go into its infos. A segment that the
-collection cut before the episode ended has its last step marked truncated.
+iteration and beta go into its infos. A segment that the collection cut before the episode ended
+has its last step marked truncated.
 """
 
 from __future__ import annotations
@@ -27,7 +27,10 @@ from common.settings import MINARI_ID
 from common.story import ACTORS, COLUMNS, UNKNOWN
 
 ROOT_VARIABLE = "MINARI_DATASETS_PATH"  # where Minari keeps its datasets unless told otherwise
-INFO_COLUMNS = ("executed", "actor", "weight", "step", "takes_over", "phase", "success", "steps_left")
+# What each step's infos carry besides the iteration and beta; a step's place in its episode, and the
+# episode's outcome, are the episode's own. Each info is an HDF5 dataset per episode, whose overhead
+# outweighs a short episode's few bytes of it.
+INFO_COLUMNS = ("executed", "actor")
 
 
 def minari() -> Any:

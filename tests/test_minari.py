@@ -104,7 +104,7 @@ def test_an_export_reads_back_bit_for_bit_with_minari(runs, task, tmp_path, monk
     assert np.array_equal(np.concatenate([e.observations[:-1] for e in episodes]), images)
     labels = np.concatenate([s["actions"] for s in shards])
     assert np.array_equal(np.concatenate([e.actions for e in episodes]), labels)
-    for name in ("executed", "actor", "step"):
+    for name in ("executed", "actor"):
         exported = np.concatenate([e.infos[name] for e in episodes])
         assert np.array_equal(exported, np.concatenate([s["columns"][name] for s in stories])), name
     lengths = [len(e.actions) for e in episodes]
