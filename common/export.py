@@ -83,12 +83,15 @@ def run_kwargs(task: Task, saved: dict[str, Any]) -> TaskKwargs:
     return config(**{k: v for k, v in saved.items() if k in known} | {"demos": "", "tensorboard": ""}).task_kwargs()
 
 
-def read_run(data_dir: Path, models_dir: str) -> tuple[Task, dict[str, Any], Path, list[dict[str, Any]], gym.Env]:
-    """The run's task, manifest, manifest path, shards (each checked against the manifest) and env."""
+def read_run(
+    data_dir: Path, models_dir: str
+) -> tuple[Task, dict[str, Any], Path, list[dict[str, Any]], tuple[gym.Space, gym.Space]]:
+    """The run's task, manifest, manifest path, shards (each checked against the manifest) and its env's
+    observation and action spaces."""
     folder, manifest = find_manifest(data_dir, models_dir)
     task = load_task(manifest["task"])
-    kwargs = run_kwargs(task, manifest["config"])
-    env = task.make_env(**kwargs.env)
+    env = task.make_env(**run_kwargs(task, manifest["config"]).env)
+    env.close()
     space = env.action_space
     shards = []
     for i in range(1, manifest["completed_iterations"] + 1):
@@ -99,7 +102,7 @@ def read_run(data_dir: Path, models_dir: str) -> tuple[Task, dict[str, Any], Pat
         shards.append(shard)
     if not shards:
         raise ValueError(f"{folder / MANIFEST_FILE}: the run has no complete iteration to export")
-    return task, manifest, folder / MANIFEST_FILE, shards, env
+    return task, manifest, folder / MANIFEST_FILE, shards, (env.observation_space, space)
 
 
 def code_permalink() -> str | None:
@@ -116,14 +119,13 @@ def code_permalink() -> str | None:
 def export(cfg: Config) -> None:
     """Write the dataset and print what it holds."""
     start = time.perf_counter()
-    task, manifest, manifest_path, shards, env = read_run(Path(cfg.data_dir), cfg.models_dir)
-    module = minari()
-    buffers = episode_buffers(shards)
-    spec = replace(gym.spec(task.env_id), kwargs=run_kwargs(task, manifest["config"]).env) if task.env_id else None
     with minari_root(cfg.minari_root) as root:
         target = root / cfg.minari
         if target.exists():
             raise ValueError(f"--minari: {target} exists; choose another id or delete it")
+        task, manifest, manifest_path, shards, (observations, actions) = read_run(Path(cfg.data_dir), cfg.models_dir)
+        module, buffers = minari(), episode_buffers(shards)
+        spec = replace(gym.spec(task.env_id), kwargs=run_kwargs(task, manifest["config"]).env) if task.env_id else None
         root.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=root, prefix=".export-") as staging, minari_root(staging):
             with warnings.catch_warnings():  # Minari asks for an author, which is the user's to give
@@ -136,8 +138,8 @@ def export(cfg: Config) -> None:
                     code_permalink=code_permalink(),
                     author=cfg.author or None,
                     author_email=cfg.author_email or None,
-                    observation_space=env.observation_space,
-                    action_space=env.action_space,
+                    observation_space=observations,
+                    action_space=actions,
                     algorithm_name="DAgger",
                     description=f"DAgger's aggregated dataset D of a {task.name} run, exported by {PROG}",
                     data_format="hdf5",
@@ -149,7 +151,6 @@ def export(cfg: Config) -> None:
             dataset.storage.update_metadata({"dagger_run": json.dumps(run, sort_keys=True)})
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.move(str(Path(staging) / cfg.minari), target)
-    env.close()
     size = sum(p.stat().st_size for p in target.rglob("*") if p.is_file())
     shard_bytes = sum(shard_path(cfg.data_dir, s["iteration"]).stat().st_size for s in shards)
     steps = sum(len(s["images"]) for s in shards)
