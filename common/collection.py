@@ -8,9 +8,10 @@ labelled, is the gate's to say (common/gates.py).
 from __future__ import annotations
 
 import contextlib
+import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -28,18 +29,45 @@ from common.task import Expert, Task
 COLLECTION_SEED = 10_000_000  # collection episodes' seeds are drawn at or above it (see common/dagger.py)
 
 
-class Collected(NamedTuple):
-    """What one iteration's collection stored, and how it went."""
+# What an iteration of demonstrations counts: no step played, the expert's data throughout.
+DEMONSTRATED = {"expert_share": 1.0, "env_steps": 0, "takeovers": 0, "phases": {}, "expert_steps": 0}
 
-    images: np.ndarray  # (n, C, H, W) uint8
-    labels: np.ndarray  # (n, A) float32: the expert's action on each image's state
-    expert_share: float  # over the env steps: the expert's weight in the executed action, 1 while it took over
-    env_steps: int  # steps played: n plus any unlabelled ones
-    takeovers: int  # times the gate handed the expert the controls (Turn.takes_over; a roll-in counts once)
-    phases: dict[str, int]  # stored samples per expert phase, for an expert with phase(info); else empty
-    stopped: bool  # the gate ended the collection before `steps` labels (StopCollection)
-    story: dict[str, Any] | None = None  # each sample's story (common/story.py); None for demonstrations without one
-    expert_steps: int = 0  # steps the expert (or the person) drove alone: its effort, beside its labels
+
+@dataclass(frozen=True)
+class Collected:
+    """What one iteration's collection stored, and how it went; its counts are read off its story.
+
+    Attributes:
+        images: (n, C, H, W) uint8.
+        labels: (n, A) float32: the expert's action on each image's state.
+        stopped: the gate ended the collection before its labels were all stored (StopCollection).
+        story: each sample's story (common/story.py); None for demonstrations without one.
+        demonstrated: the samples are demonstrations (--demos), not played in this run.
+    """
+
+    images: np.ndarray
+    labels: np.ndarray
+    stopped: bool
+    story: dict[str, Any] | None
+    demonstrated: bool = False
+
+    @functools.cached_property
+    def counted(self) -> dict[str, Any]:
+        """story.counts: the expert's share of the steps played, the steps, the takeovers, the samples per
+        expert phase and the steps the expert drove alone."""
+        return dict(DEMONSTRATED) if self.demonstrated else counts(self.story)
+
+    @property
+    def expert_share(self) -> float:
+        return self.counted["expert_share"]
+
+    @property
+    def env_steps(self) -> int:
+        return self.counted["env_steps"]
+
+    @property
+    def takeovers(self) -> int:
+        return self.counted["takeovers"]
 
 
 def collect(
@@ -104,21 +132,14 @@ def _reset(
 
 
 def _collected(env: gym.Env, recorder: StoryRecorder, beta: float, stopped: bool) -> Collected:
-    """The collection's samples as arrays of the env's shapes, with their story and the counts read off it."""
+    """The collection's samples as arrays of the env's shapes, with their story."""
     shape, width = env.observation_space.shape, env.action_space.shape
-    story = recorder.story(shape, width[0], beta)
-    counted = counts(story)
     images, labels = recorder.images, recorder.labels
     return Collected(
         np.stack(images) if images else np.empty((0, *shape), np.uint8),
         np.stack(labels).astype(np.float32) if labels else np.empty((0, *width), np.float32),
-        counted["expert_share"],
-        counted["env_steps"],
-        counted["takeovers"],
-        counted["phases"],
         stopped,
-        story,
-        counted["expert_steps"],
+        recorder.story(shape, width[0], beta),
     )
 
 
@@ -156,7 +177,7 @@ def demonstrations(path: str, task: Task, env: gym.Env) -> Collected:
         raise DatasetError(
             f"{path}: {len(images)} demonstration(s); iteration 1 needs {MIN_FIRST_SAMPLES} or more to train on"
         )
-    return Collected(images, labels, 1.0, 0, 0, {}, False, story)
+    return Collected(images, labels, False, story, demonstrated=True)
 
 
 @dataclass

@@ -273,8 +273,8 @@ def _row(
         "env_steps": collected.env_steps,
         "takeovers": collected.takeovers,
         "expert_labels": len(collected.images),  # the expert's effort: what it labelled and what it drove
-        "expert_steps": collected.expert_steps,
-        **{f"samples_{phase}": n for phase, n in sorted(collected.phases.items())},
+        "expert_steps": collected.counted["expert_steps"],
+        **{f"samples_{phase}": n for phase, n in sorted(collected.counted["phases"].items())},
         "dataset_samples": len(dataset),
         "dataset_bytes": dataset.nbytes,
         "train_loss": fit["train_loss"],

@@ -42,9 +42,8 @@ def test_stored_image_and_label_come_from_the_same_state(mixing):
         learner_actions.append(a)
         return a
 
-    images, labels, share = collect(
-        env, expert, learner, beta=0.5, mixing=mixing, steps=60, rng=np.random.default_rng(0)
-    )[:3]
+    run = collect(env, expert, learner, beta=0.5, mixing=mixing, steps=60, rng=np.random.default_rng(0))
+    images, labels, share = run.images, run.labels, run.expert_share
     # The states shown to the expert, in order: every state but the last one of an ended episode.
     queried = [(obs, info) for obs, info in env.seen if not (info["collision"] or info["success"])]
     assert len(images) == 60 and len(labels) == 60

@@ -29,7 +29,7 @@ def test_stored_camera_image_and_label_come_from_the_same_state():
     env = _RecordingEnv(image_size=32, max_steps=12)
     env.seen = []
     expert = TASK.make_expert(env)
-    images, labels = collect(
+    run = collect(
         env,
         expert,
         lambda obs, info: np.array([0.0, 0.0, 1.0, -1.0]),
@@ -37,7 +37,8 @@ def test_stored_camera_image_and_label_come_from_the_same_state():
         mixing="switch",
         steps=40,
         rng=np.random.default_rng(0),
-    )[:2]
+    )
+    images, labels = run.images, run.labels
     # The states shown to the expert, in order: every state but the last one of an ended episode.
     queried = [(obs, info) for obs, info, ended in env.seen if not ended]
     assert sum(ended for *_, ended in env.seen) >= 2, "the run should span several episodes"
