@@ -32,7 +32,8 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
     """Build `cls` from the command line: every field is a flag showing its help and default.
 
     A field's type is its default's; a field whose metadata has positional=True is a positional
-    argument; "choices" restricts its values. Bad values, including those that
+    argument; "choices" restricts its values; "presets" ({value: {field: value}}) makes a field a
+    preset, whose value sets the fields it names that the command line leaves out. Bad values, including those that
     `cls.__post_init__` rejects with ValueError, end the program with one line on stderr and
     exit code 2. So do settings that the command line sets away from their defaults where, under the
     other settings, they would change nothing (the dataclass's `ineffective_settings()`, if it has one:
@@ -52,14 +53,18 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
         else:
             choices = meta.get("choices")
             group.add_argument(flag, type=type(f.default), default=f.default, choices=choices, **kwargs)
-    args = vars(parser.parse_args(argv))
+    args, given = vars(parser.parse_args(argv)), _given(parser, argv)
+    for f in dataclasses.fields(cls):
+        for name, value in f.metadata.get("presets", {}).get(args[f.name], {}).items():
+            if name not in given:
+                args[name] = value
     try:
         cfg = cls(**args)
     except ValueError as e:
         fail(str(e), parser.prog)
     ineffective = getattr(cfg, "ineffective_settings", dict)()
     defaults = {f.name: f.default for f in dataclasses.fields(cls)}
-    for name in _given(parser, argv):
+    for name in given:
         if name in ineffective and args[name] != defaults[name]:
             fail(f"{_flag(name)} {ineffective[name]}", parser.prog)
     return cfg

@@ -32,12 +32,20 @@ from common.env_pool import EnvPool
 from common.human import WindowError, display_problem
 from common.identity import identifying_settings
 from common.plots import plot_learning_curve
-from common.process import acting_threads, keep_heap, release_memory, run_threads, tune_thread
+from common.process import (
+    OtherLoad,
+    acting_threads,
+    keep_heap,
+    release_memory,
+    run_threads,
+    training_threads,
+    tune_thread,
+)
 from common.rollout import policy_actor, resolve_device
 from common.run_files import BEST_FILE, LEARNING_CURVE_FILE, RunFiles, RunLockedError
 from common.settings import DaggerConfig
 from common.task import Task
-from common.train import train_policy, trainable, validation_mask
+from common.train import cosine_lr, train_policy, trainable, validation_mask
 from common.validation import BackgroundValidator, Trained, Validator
 
 if TYPE_CHECKING:
@@ -131,11 +139,12 @@ class DaggerRun:
             if self.board is not None:
                 parts.callback(self.board.close)
             torch.manual_seed(cfg.seed)
-            parts.enter_context(run_threads(env_processes=cfg.num_envs > 0))
+            self.threads = parts.enter_context(run_threads(env_processes=cfg.num_envs > 0))
+            self.load = OtherLoad()
             tune_thread()
             keep_heap()
             self.policy = task.make_policy(**self.kwargs.policy)
-            self.optimizer = trainable(self.policy, self.device, cfg.lr, cfg.precision)
+            self.optimizer = trainable(self.policy, self.device, cfg.lr, cfg.precision, cfg.channels_last)
             self.dataset = _dataset(task, self.files, self.env)
             self.rows, self.best = (
                 self.files.restore(self.done, self.policy, self.optimizer, self.dataset) if self.done else ([], 0)
@@ -177,26 +186,33 @@ class DaggerRun:
     def train(self, iteration: int, generator: torch.Generator) -> dict[str, float]:
         """Train the policy on D: on from the last one, or anew with --retrain-epochs (the report's way)."""
         cfg = self.cfg
-        with _phase(iteration, "train", self.seconds):
+        steps = _train_steps(cfg, len(self.dataset))
+        with _phase(iteration, "train", self.seconds), training_threads(self.load, self.threads) as threads:
             if cfg.retrain_epochs > 0:
                 self.policy = self.task.make_policy(**self.kwargs.policy)
-                self.optimizer = trainable(self.policy, self.device, cfg.lr, cfg.precision)
-            return train_policy(
+                self.optimizer = trainable(self.policy, self.device, cfg.lr, cfg.precision, cfg.channels_last)
+            fit = train_policy(
                 self.policy,
                 self.optimizer,
                 self.dataset,
-                steps=_train_steps(cfg, len(self.dataset)),
+                steps=steps,
                 batch_size=cfg.batch_size,
                 generator=generator,
                 device=self.device,
                 shift=cfg.augment_shift,
                 precision=cfg.precision,
+                lr_at=cosine_lr(cfg.lr, steps, cfg.lr_warmup) if cfg.lr_schedule == "cosine" else None,
+                channels_last=cfg.channels_last,
             )
+        return fit | {"threads": threads}
 
     def validate(self, iteration: int, beta: float, collected: Collected, fit: dict[str, float]) -> None:
         """Hand the trained policy to the validator, with the iteration's metrics so far."""
         row = _row(iteration, beta, collected, self.dataset, fit, self.seconds)
-        self.validator.submit(row, self.policy, self.optimizer, self.shard_digest)
+        if iteration % self.cfg.val_every == 0 or iteration == self.cfg.iterations:
+            self.validator.submit(row, self.policy, self.optimizer, self.shard_digest)
+        else:
+            self.validator.pass_over(row, self.policy, self.optimizer, self.shard_digest)
         row["cpu_seconds"] = time.process_time() - self.cpu_start  # in the run's env, its validation too
 
     def save_validated(self, last: bool) -> None:
@@ -251,7 +267,7 @@ def _dataset(task: Task, files: RunFiles, env: gym.Env) -> AggregatedDataset:
 def _log_scalars(board: SummaryWriter, row: dict[str, Any]) -> None:
     """An iteration's metrics, to TensorBoard."""
     for key, value in row.items():
-        if key != "iteration":
+        if key != "iteration" and value is not None:  # an iteration --val-every passed over has no scores
             board.add_scalar(key, value, row["iteration"])
     board.flush()
 
@@ -280,6 +296,7 @@ def _row(
         "train_loss": fit["train_loss"],
         "val_loss": fit["val_loss"],
         "train_steps_taken": fit["steps"],
+        "train_threads": fit["threads"],
         "val_success_rate": None,  # these two and eval_seconds come with the validation
         "val_mean_final_error": None,
         "collect_seconds": seconds["collect"],
@@ -353,6 +370,12 @@ def format_row(row: dict[str, Any]) -> str:
         f"iter {row['iteration']:3d} | beta {row['beta']:.3f} | expert {row['expert_share']:.2f} | "
         f"+{row['samples_added']} -> {row['dataset_samples']} samples, {row['dataset_bytes'] / 1e6:.2f} MB | "
         f"loss train {row['train_loss']:.4f} val {row['val_loss']:.4f} | "
-        f"val success {row['val_success_rate']:.2f} error {row['val_mean_final_error']:.2f} | "
-        f"s collect {row['collect_seconds']:.1f} train {row['train_seconds']:.1f} eval {row['eval_seconds']:.1f}"
+        f"{_validation(row)} | s collect {row['collect_seconds']:.1f} train {row['train_seconds']:.1f}"
+        + (f" eval {row['eval_seconds']:.1f}" if row["eval_seconds"] is not None else "")
     )
+
+
+def _validation(row: dict[str, Any]) -> str:
+    if row["val_success_rate"] is None:
+        return "not validated (--val-every)"
+    return f"val success {row['val_success_rate']:.2f} error {row['val_mean_final_error']:.2f}"

@@ -4,7 +4,8 @@ Two runs are the same run when their data and weights come out the same. A run's
 digest of its settings that do so, which every shard it writes carries and its manifest records;
 resuming compares both the identity and the saved config. Left out of it: the settings a resume
 may change (they alter neither data nor weights), the run's folders (a run moved as a whole is
-the same run), and each setting at its baseline.
+the same run), the presets (--recipe: the settings they set count for themselves), and each
+setting at its baseline.
 
 The one rule: a setting is left out while it holds its baseline, the value it was added with.
 A setting's baseline is the default it is declared with (common.cli.arg, or new_default for a
@@ -33,6 +34,9 @@ from common.dataset import digest
 RESUME_MAY_CHANGE = ("iterations", "resume", "overwrite", "device", "verbose", "num_envs", "tensorboard", "fps")
 # Where the run is, not what it is: a run moved as a whole is the same run.
 PATH_SETTINGS = ("models_dir", "data_dir")
+# Presets (--recipe) only set other settings, which count for themselves.
+PRESET_SETTINGS = ("recipe",)
+NOT_IDENTIFYING = RESUME_MAY_CHANGE + PATH_SETTINGS + PRESET_SETTINGS
 
 
 def identifying_settings(cfg: Any) -> dict[str, Any]:
@@ -42,8 +46,7 @@ def identifying_settings(cfg: Any) -> dict[str, Any]:
     (--demos) counts by its content: its SHA-256 stands for its path.
     """
     base = baselines(type(cfg))
-    ignored = set(RESUME_MAY_CHANGE + PATH_SETTINGS)
-    kept = {k: v for k, v in asdict(cfg).items() if k not in ignored and v != base[k]}
+    kept = {k: v for k, v in asdict(cfg).items() if k not in NOT_IDENTIFYING and v != base[k]}
     if kept.get("demos"):
         kept["demos"] = demos_digest(cfg.demos)
     return kept
@@ -81,7 +84,7 @@ def differing_setting(saved: dict[str, Any], cfg: Any) -> str | None:
     apart. --demos counts by content, in the identity, not by its path.
     """
     for name, value in asdict(cfg).items():
-        if name in RESUME_MAY_CHANGE + PATH_SETTINGS:
+        if name in NOT_IDENTIFYING:
             continue
         used = saved.get(name, added_default(type(cfg), name))
         if name == "demos":  # whether there are any here; which ones, the identity compares
@@ -92,12 +95,13 @@ def differing_setting(saved: dict[str, Any], cfg: Any) -> str | None:
 
 
 def added_default(config: type, name: str) -> Any:
-    """A setting's default in the Config class that declares it: the value a run saved before it existed had.
+    """A setting's baseline in the Config class that declares it: the value a run saved before it existed had.
 
     A task's Config may give an inherited setting another default (franka_pick's gate), which a run
     saved before the setting was added did not have.
     """
-    return declared_by(config, name).__dataclass_fields__[name].default
+    declared = declared_by(config, name).__dataclass_fields__[name]
+    return declared.metadata.get("added", declared.default)
 
 
 def same_run(manifest: dict[str, Any], cfg: Any) -> bool:

@@ -34,7 +34,8 @@ def plot_learning_curve(rows: list[dict[str, Any]], path: Path, title: str) -> N
     """Validation success and losses against iteration, saved as a PNG."""
     it = [r["iteration"] for r in rows]
     fig, (ax1, ax2) = subplots(2, figsize=(10, 3.8))
-    ax1.plot(it, [r["val_success_rate"] for r in rows], marker="o")
+    scored = [r for r in rows if r["val_success_rate"] is not None]  # --val-every passes over the others
+    ax1.plot([r["iteration"] for r in scored], [r["val_success_rate"] for r in scored], marker="o")
     ax1.set(xlabel="iteration", ylabel="validation success rate", ylim=(-0.05, 1.05), title=title)
     ax1.grid(True)
     ax2.plot(it, [r["train_loss"] for r in rows], label="train")

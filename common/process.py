@@ -11,6 +11,7 @@ import ctypes
 import ctypes.util
 import functools
 import os
+import time
 from collections.abc import Iterator
 
 import torch
@@ -33,7 +34,51 @@ def tune_thread() -> None:
     torch.set_flush_denormal(True)
 
 
-def run_threads(env_processes: bool) -> contextlib.AbstractContextManager[None]:
+class OtherLoad:
+    """How many cores other processes kept busy since the last reading (Linux's /proc/stat; 0 elsewhere).
+
+    The machine's busy time less this process's own, over the wall time between readings.
+    """
+
+    def __init__(self) -> None:
+        self._last = _busy_seconds()
+
+    def cores(self) -> float:
+        """The cores others used since the last call (or since this was made), and start a new reading."""
+        now = _busy_seconds()
+        (machine, own, wall), (machine0, own0, wall0) = now, self._last
+        self._last = now
+        if machine is None or machine0 is None or wall <= wall0:
+            return 0.0
+        return max(0.0, (machine - machine0 - (own - own0)) / (wall - wall0))
+
+
+def _busy_seconds() -> tuple[float | None, float, float]:
+    """(the machine's busy CPU seconds, or None without /proc/stat; this process's; the wall clock)."""
+    own = os.times()
+    try:
+        with open("/proc/stat", "rb") as stat:
+            fields = [int(v) for v in stat.readline().split()[1:8]]
+    except (OSError, ValueError):
+        return None, own.user + own.system, time.monotonic()
+    user, nice, system, _idle, _iowait, irq, softirq = fields
+    ticks = user + nice + system + irq + softirq
+    return ticks / os.sysconf("SC_CLK_TCK"), own.user + own.system, time.monotonic()
+
+
+def training_threads(load: OtherLoad, threads: int) -> contextlib.AbstractContextManager[int]:
+    """Train with `threads` torch threads less the cores other processes kept busy since the last training.
+
+    Torch splits each operation evenly among its threads and waits for the last: a thread that
+    shares its core with another process stalls them all, so two threads beside one busy process
+    were slower than one. Only while OMP_NUM_THREADS is unset: a count given is kept, and with it
+    results that repeat bit for bit (they depend on the thread count). Yields the count used.
+    """
+    busy = 0 if "OMP_NUM_THREADS" in os.environ else round(load.cores())
+    return torch_threads(max(1, threads - busy))
+
+
+def run_threads(env_processes: bool) -> contextlib.AbstractContextManager[int]:
     """Train with one torch thread while env processes play beside the run, unless OMP_NUM_THREADS
     says otherwise; restore the thread count after.
 
@@ -44,7 +89,7 @@ def run_threads(env_processes: bool) -> contextlib.AbstractContextManager[None]:
     return torch_threads(1 if one else torch.get_num_threads())
 
 
-def acting_threads() -> contextlib.AbstractContextManager[None]:
+def acting_threads() -> contextlib.AbstractContextManager[int]:
     """Play episodes with one torch thread, restoring the thread count after.
 
     One image per step is too little work to split among threads: with torch's default of a thread
@@ -55,12 +100,12 @@ def acting_threads() -> contextlib.AbstractContextManager[None]:
 
 
 @contextlib.contextmanager
-def torch_threads(count: int) -> Iterator[None]:
-    """Run torch in this process with `count` threads for a while."""
+def torch_threads(count: int) -> Iterator[int]:
+    """Run torch in this process with `count` threads for a while; yields `count`."""
     saved = torch.get_num_threads()
     torch.set_num_threads(count)
     try:
-        yield
+        yield count
     finally:
         torch.set_num_threads(saved)
 

@@ -51,7 +51,10 @@ class RunLockedError(RuntimeError):
 
 
 def validation_score(row: dict[str, Any]) -> tuple[float, float]:
-    """How an iteration ranks for best.pth: validation success first, then lower mean final error."""
+    """How an iteration ranks for best.pth: validation success first, then lower mean final error; one not
+    validated (--val-every) below all."""
+    if row["val_success_rate"] is None:
+        return -math.inf, -math.inf
     return row["val_success_rate"], -row["val_mean_final_error"]
 
 

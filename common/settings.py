@@ -20,6 +20,12 @@ from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 
 EXPERTS = ("privileged", "human", "scripted")
 MIXING_MODES = ("blend", "switch")
+LR_SCHEDULES = ("constant", "cosine")
+# --recipe: the training settings each recipe gives their defaults; flags given still override them.
+RECIPES: dict[str, dict[str, Any]] = {
+    "default": {},
+    "report": {"lr": 1e-4, "lr_schedule": "constant", "train_steps": 600},
+}
 # Sample 0 of D is held out for validation, so the first iteration needs a second one to train on.
 MIN_FIRST_SAMPLES = 2
 # fp32: every training pass in float32, the reference. bf16: the forward and backward passes of
@@ -115,7 +121,21 @@ class DaggerConfig(CollectionSettings):
     )
     beta_schedule: str = arg("exponential", "beta_i schedule", choices=SCHEDULES)
     beta_base: float = arg(0.9, "b: beta_i = b^(i-1) (exponential), b (constant), 1 -> b (linear)")
-    lr: float = arg(1e-4, "Adam learning rate")
+    recipe: str = arg(
+        "default",
+        "training recipe: default (the defaults shown), or report (the report's: "
+        + ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in RECIPES["report"].items())
+        + "); flags given still override it",
+        choices=tuple(RECIPES),
+        presets=RECIPES,
+    )
+    lr: float = arg(1e-4, "Adam learning rate (the peak one under --lr-schedule cosine)")
+    lr_schedule: str = arg(
+        "constant",
+        "learning rate over each iteration's steps: constant, or cosine (a linear warm-up, then a cosine decay)",
+        choices=LR_SCHEDULES,
+    )
+    lr_warmup: float = arg(0.1, "--lr-schedule cosine: the share of each iteration's steps that ramp the lr up")
     train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
     retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
     batch_size: int = arg(64, "minibatch size")
@@ -125,8 +145,17 @@ class DaggerConfig(CollectionSettings):
         "has bfloat16 instructions, slower where it has not; see PRECISIONS in common/settings.py)",
         choices=PRECISIONS,
     )
+    channels_last: bool = arg(
+        False,
+        "train in the channels-last memory layout, whose convolution kernels are faster on a CPU; other floats, "
+        "so another run (bf16 always trains so)",
+    )
     augment_shift: int = arg(0, "translate each training image by up to this many pixels (0: off)")
-    val_episodes: int = arg(50, "validation episodes scored after every iteration")
+    val_episodes: int = arg(50, "validation episodes scored after each validated iteration")
+    val_every: int = arg(
+        1,
+        "validate every k-th iteration and the last; the others are saved unscored and never become best.pth",
+    )
     image_size: int = arg(64, "side of the square observation image, pixels")
     seed: int = arg(0, "seed of collection, initialisation and minibatches")
     models_dir: str = arg("models/task", "where model_N.pth, best.pth, metrics and the learning curve go")
@@ -155,7 +184,7 @@ class DaggerConfig(CollectionSettings):
                 f"--expert {self.expert}: a person drives alone or not at all; use --beta-schedule constant with "
                 "--beta-base 0 (the student drives and the person takes over) or 1 (the person demonstrates)"
             )
-        check_range(self, 1, 100_000, "iterations", "val_episodes")
+        check_range(self, 1, 100_000, "iterations", "val_episodes", "val_every")
         check_range(self, MIN_FIRST_SAMPLES, 100_000, "steps_per_iter")
         check_range(self, 0, 64, "num_envs")
         check_range(self, 1, 4096, "batch_size")
@@ -165,6 +194,7 @@ class DaggerConfig(CollectionSettings):
         check_range(self, 0, SEED_LIMIT - 1, "seed")
         if self.retrain_epochs == 0 and self.train_steps == 0:
             raise ValueError("--train-steps must be >= 1 unless --retrain-epochs is set")
+        check_range(self, 0, 0.5, "lr_warmup")
         if not 0 < self.lr <= 1:
             raise ValueError(f"--lr must be in (0, 1], got {self.lr}")
         check_device(self.device)
@@ -180,6 +210,10 @@ class DaggerConfig(CollectionSettings):
         Each would still give the run a new identity for the same samples and weights.
         """
         ineffective = {}
+        if self.precision == "bf16":
+            ineffective["channels_last"] = "has no effect under --precision bf16, which always trains channels-last"
+        if self.lr_schedule == "constant":
+            ineffective["lr_warmup"] = "has no effect under --lr-schedule constant"
         if not self.gate_threshold:
             ineffective["gate_hold"] = "has no effect without a gate (--gate-threshold)"
         if not self.rollin_steps:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -14,6 +15,23 @@ from common.dataset import AggregatedDataset
 from common.settings import PRECISIONS
 
 VALIDATION_EVERY = 10  # sample k of D is held out for validation when k % 10 == 0
+
+
+def cosine_lr(peak: float, steps: int, warmup: float) -> Callable[[int], float]:
+    """The learning rate at step 1..`steps` of an iteration: a linear warm-up over `warmup` of the steps
+    to `peak`, then a cosine decay towards 0 (Loshchilov & Hutter 2017, restarted every iteration).
+
+    Each iteration trains on a D grown by new states, so it starts again from the peak; the warm-up
+    keeps that jump from undoing the last iteration's fit while Adam's moments catch up.
+    """
+    warm = max(1, round(warmup * steps)) if warmup > 0 else 0
+
+    def lr_at(step: int) -> float:
+        if step <= warm:
+            return peak * step / warm
+        return peak * 0.5 * (1 + math.cos(math.pi * (step - warm - 1) / max(1, steps - warm)))
+
+    return lr_at
 
 
 def validation_mask(n: int) -> np.ndarray:
@@ -37,17 +55,19 @@ def mse(
     return total / (len(indices) * dataset.action_dim)
 
 
-def trainable(policy: nn.Module, device: torch.device, lr: float, precision: str) -> torch.optim.Adam:
+def trainable(
+    policy: nn.Module, device: torch.device, lr: float, precision: str, channels_last: bool = False
+) -> torch.optim.Adam:
     """Make `policy` ready to train in `precision`, in place, and return its Adam optimizer.
 
-    It moves to `device`, and for bf16 to channels-last, with a fused Adam (see PRECISIONS).
+    It moves to `device`, and with `channels_last` or for bf16 to the channels-last memory layout;
+    bf16 gets a fused Adam (see PRECISIONS).
     """
     _check_precision(precision)
     policy.to(device)
-    if precision == "bf16":
+    if channels_last or precision == "bf16":
         policy.to(memory_format=torch.channels_last)
-        return torch.optim.Adam(policy.parameters(), lr=lr, fused=True)
-    return torch.optim.Adam(policy.parameters(), lr=lr)
+    return torch.optim.Adam(policy.parameters(), lr=lr, **({"fused": True} if precision == "bf16" else {}))
 
 
 def _check_precision(precision: str) -> None:
@@ -63,16 +83,18 @@ def _split(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(~held_out), np.flatnonzero(held_out)
 
 
-def _adam_step(
+def adam_step(
     model: nn.Module,
     optimizer: torch.optim.Optimizer,
     x: torch.Tensor,
     y: torch.Tensor,
     device: torch.device,
     bf16: bool,
+    channels_last: bool = False,
 ) -> float:
-    """One Adam step on the minibatch (x, y), in bfloat16 autocast with `bf16`; its loss."""
-    x = x.to(device, memory_format=torch.channels_last) if bf16 else x.to(device)
+    """One Adam step on the minibatch (x, y), in bfloat16 autocast with `bf16`, the images channels-last with
+    `channels_last` or `bf16`; its loss."""
+    x = x.to(device, memory_format=torch.channels_last) if bf16 or channels_last else x.to(device)
     with torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext():
         pred = model(x)
     loss = nn.functional.mse_loss(pred.float(), y.to(device))
@@ -105,6 +127,21 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> 
     return padded[torch.arange(n)[:, None, None, None], torch.arange(c)[None, :, None, None], rows, cols]
 
 
+def _set_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:
+    for group in optimizer.param_groups:
+        group["lr"] = lr
+
+
+def _minibatch(
+    dataset: AggregatedDataset, train_idx: np.ndarray, batch_size: int, shift: int, generator: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """A random minibatch of the samples `train_idx` of D: its images, shifted by up to `shift` pixels, and labels."""
+    pick = torch.randint(len(train_idx), (min(batch_size, len(train_idx)),), generator=generator)
+    images, actions = dataset.gather(train_idx[pick.numpy()])
+    x = torch.from_numpy(images)
+    return (random_shift(x, shift, generator) if shift > 0 else x), torch.from_numpy(actions)
+
+
 def train_policy(
     model: nn.Module,
     optimizer: torch.optim.Optimizer,
@@ -117,6 +154,8 @@ def train_policy(
     progress: bool = True,
     shift: int = 0,
     precision: str = "fp32",
+    lr_at: Callable[[int], float] | None = None,
+    channels_last: bool = False,
 ) -> dict[str, float]:
     """Take `steps` Adam steps on random minibatches of D's training split.
 
@@ -131,6 +170,8 @@ def train_policy(
         progress: show a progress bar (on a terminal only).
         shift: if > 0, each training image is translated by up to this many pixels (random_shift).
         precision: "fp32" or "bf16" (PRECISIONS); a bf16 policy comes from `trainable`.
+        lr_at: the learning rate of each step (1 to `steps`), e.g. cosine_lr; None: the optimizer's own.
+        channels_last: feed the minibatches channels-last, as a policy made `trainable` with it expects.
 
     Returns:
         {"train_loss": mean loss of the last quarter of steps, "val_loss": MSE on D's held-out split,
@@ -140,15 +181,15 @@ def train_policy(
     _check_precision(precision)
     bf16, running = precision == "bf16", []
     model.train()
-    for _ in progress_bar(range(1, steps + 1), desc="train", leave=False, enabled=progress):
-        pick = torch.randint(len(train_idx), (min(batch_size, len(train_idx)),), generator=generator)
-        images, actions = dataset.gather(train_idx[pick.numpy()])
-        x = torch.from_numpy(images)
-        if shift > 0:
-            x = random_shift(x, shift, generator)
-        running.append(_adam_step(model, optimizer, x, torch.from_numpy(actions), device, bf16))
+    peak = optimizer.param_groups[0]["lr"]
+    for step in progress_bar(range(1, steps + 1), desc="train", leave=False, enabled=progress):
+        if lr_at is not None:
+            _set_lr(optimizer, lr_at(step))
+        x, y = _minibatch(dataset, train_idx, batch_size, shift, generator)
+        running.append(adam_step(model, optimizer, x, y, device, bf16, channels_last))
         if not math.isfinite(running[-1]):
             raise FloatingPointError(f"the training loss became {running[-1]} at step {len(running)}; stopped")
+    _set_lr(optimizer, peak)  # what the optimizer saves and a resumed run starts from
     # Report the loss of the last quarter of steps: the start of a warm-started run is stale.
     tail = running[-max(1, len(running) // 4) :] if running else [float("nan")]
     return {"train_loss": float(np.mean(tail)), "val_loss": mse(model, dataset, val_idx, device), "steps": len(running)}

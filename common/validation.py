@@ -34,6 +34,10 @@ from common.task import Episode, Task
 log = logging.getLogger(__name__)
 
 
+# The validation of an iteration that --val-every passes over: no scores, no seconds.
+UNSCORED: tuple[dict[str, Any], Any] = ({"success_rate": None, "mean_final_error": None}, None)
+
+
 class Trained(NamedTuple):
     """An iteration trained but not saved yet: what saving it needs, and its validation to come."""
 
@@ -89,6 +93,15 @@ class Validator:
         with acting_threads():  # not in BackgroundValidator: its thread plays while another trains
             validation.set_result(_validate(row["iteration"], play, policy, self.device))
         self.waiting.append(Trained(row, state, optimizer_state, shard_digest, validation))
+
+    def pass_over(
+        self, row: dict[str, Any], policy: nn.Module, optimizer: torch.optim.Optimizer, shard_digest: str
+    ) -> None:
+        """Hand over a trained iteration that is not validated (--val-every): it is saved in its turn, unscored."""
+        state, optimizer_state = snapshot(policy, optimizer)
+        unscored: Future[tuple[dict[str, float], float]] = Future()
+        unscored.set_result(UNSCORED)
+        self.waiting.append(Trained(row, state, optimizer_state, shard_digest, unscored))
 
     def ready(self, last: bool) -> Iterator[Trained]:
         """The submitted iterations that are to be saved now, in order; `last`: no more will come."""

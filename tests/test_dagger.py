@@ -1,11 +1,13 @@
 import dataclasses
 import json
+import pickle
 
 import numpy as np
 import pytest
 import torch
 from tiny_run import tiny_config
 
+from common import process
 from common.checkpoint import load_checkpoint
 from common.collection import collect
 from common.dagger import run_dagger
@@ -108,8 +110,30 @@ def test_the_policy_acts_with_one_thread_and_trains_with_omp_num_threads(tmp_pat
 @pytest.mark.slow  # starts env processes
 def test_without_omp_num_threads_a_run_beside_env_processes_trains_with_one_thread(tmp_path, monkeypatch):
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setattr(process.OtherLoad, "cores", lambda self: 0.0)  # as if nothing else ran: see test_process
     assert _thread_counts(tmp_path / "its own env") == {(True, 1), (False, 2)}
     assert _thread_counts(tmp_path / "an env process", num_envs=1) == {(True, 1), (False, 1)}
+
+
+def test_val_every_scores_every_kth_iteration_and_the_last_and_only_those_become_best(tmp_path):
+    every = _run(tiny_config(tmp_path / "every", iterations=3))
+    run_dagger(TASK, tiny_config(tmp_path / "second", iterations=3, val_every=2), stop_after=1)
+    second = _run(tiny_config(tmp_path / "second", iterations=3, val_every=2, resume=True))
+    assert [r["val_success_rate"] is None for r in second] == [True, False, False]
+    assert second[0]["eval_seconds"] is None and second[0]["train_loss"] == every[0]["train_loss"]
+    assert [r["val_success_rate"] for r in second[1:]] == [r["val_success_rate"] for r in every[1:]]
+    manifest = json.loads((tmp_path / "second" / "models" / "run.json").read_text())
+    assert manifest["best_iteration"] in (2, 3)
+    # The same data and weights (in shards and checkpoints of another run identity): only the scoring differs.
+    ours, theirs = (
+        pickle.loads((tmp_path / run / "data" / "iter_003.pkl").read_bytes()) for run in ("second", "every")
+    )
+    assert np.array_equal(ours["images"], theirs["images"]) and np.array_equal(ours["actions"], theirs["actions"])
+    a, b = (
+        load_checkpoint(tmp_path / run / "models" / "model_3.pth", "path2d")["state_dict"]
+        for run in ("second", "every")
+    )
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_existing_run_is_not_overwritten_silently(tmp_path):

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from common.cli import new_default
-from common.identity import baselines, identifying_settings, run_identity
+from common.cli import new_default, parse_config
+from common.identity import baselines, differing_setting, identifying_settings, run_identity
 from common.task import load_task, task_names
 
 BASELINES = Path(__file__).with_name("identity_baselines.json")
@@ -43,3 +43,14 @@ def test_a_changed_default_gives_its_runs_an_identity_of_their_own_and_keeps_the
     assert run_identity(LaterWithBaseline(lr=config().lr)) == run_identity(old_default), "old runs keep theirs"
     assert run_identity(LaterWithout()) == run_identity(old_default), "without a baseline the two would collide"
     assert run_identity(replace(old_default, seed=1)) != run_identity(old_default)
+
+
+def test_the_report_recipe_is_the_run_of_the_settings_it_names_and_flags_given_override_it() -> None:
+    for task in task_names():
+        config = load_task(task).config()
+        report = parse_config(config, "", ["--recipe", "report"])
+        assert (report.lr, report.lr_schedule, report.train_steps) == (1e-4, "constant", 600)
+        assert identifying_settings(report) == {}, f"{task}: the report's recipe is the runs saved before it"
+        saved = {k: v for k, v in asdict(report).items() if k not in ("recipe", "lr_schedule", "lr_warmup")}
+        assert differing_setting(saved, report) is None, "a run saved before the schedule existed is that run"
+        assert parse_config(config, "", ["--recipe", "report", "--train-steps", "50"]).train_steps == 50

@@ -30,7 +30,7 @@ from tiny_run import TINY_FLAGS
 import common.replay
 from common.cli import parse_config
 from common.dataset import save_shard
-from common.identity import PATH_SETTINGS, RESUME_MAY_CHANGE
+from common.identity import NOT_IDENTIFYING
 from common.rollout import resolve_device
 from common.run_files import ResumeError, RunFiles
 from franka_pick.dagger_franka import Config as FrankaConfig
@@ -212,7 +212,7 @@ def test_a_resume_is_refused_naming_any_setting_that_differs_from_the_saved_run(
     saved.open()  # a run stopped during its first iteration: 0 complete
     saved.close()
     demos = _shard(tmp_path / "demo.pkl")
-    shaping = [f.name for f in dataclasses.fields(config) if f.name not in RESUME_MAY_CHANGE + PATH_SETTINGS]
+    shaping = [f.name for f in dataclasses.fields(config) if f.name not in NOT_IDENTIFYING]
     assert "demos" in shaping and "seed" in shaping
     for name in shaping:
         files = RunFiles(task, _other_config(base, name, demos))

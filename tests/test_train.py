@@ -4,7 +4,7 @@ import torch
 
 from common.dataset import AggregatedDataset
 from common.model import ImagePolicy
-from common.train import random_shift, train_policy, trainable
+from common.train import cosine_lr, random_shift, train_policy, trainable
 
 
 def test_random_shift_translates_each_image_by_at_most_pad_pixels_with_edges_repeated():
@@ -26,7 +26,7 @@ def test_random_shift_translates_each_image_by_at_most_pad_pixels_with_edges_rep
     assert torch.equal(random_shift(ramp, 2, torch.Generator().manual_seed(1)), out)
 
 
-def _fit_brightness(tmp_path, precision, steps=300):
+def _fit_brightness(tmp_path, precision, steps=300, channels_last=False):
     """Train on labels that the images predict (their brightness); returns the held-out loss before and after."""
     rng = np.random.default_rng(0)
     images = rng.integers(0, 256, (300, 1, 16, 16), dtype=np.uint8)
@@ -36,7 +36,7 @@ def _fit_brightness(tmp_path, precision, steps=300):
     dataset.aggregate(1, images, labels)
     torch.manual_seed(0)
     model = ImagePolicy(1, 16, 2)
-    optimizer = trainable(model, torch.device("cpu"), 1e-3, precision)
+    optimizer = trainable(model, torch.device("cpu"), 1e-3, precision, channels_last)
     fit = train_policy(
         model,
         optimizer,
@@ -47,6 +47,7 @@ def _fit_brightness(tmp_path, precision, steps=300):
         device=torch.device("cpu"),
         progress=False,
         precision=precision,
+        channels_last=channels_last,
     )
     return fit["val_loss"], model, optimizer, labels[::10].var(axis=0).mean()
 
@@ -66,6 +67,44 @@ def test_bf16_training_fits_as_well_as_fp32_repeats_exactly_and_is_a_different_r
     assert not torch.equal(bf16_model.features[0].weight, fp32_model.features[0].weight)
 
 
+def test_channels_last_training_fits_as_well_as_contiguous_and_repeats_exactly(tmp_path):
+    contiguous_loss, contiguous_model, _, label_variance = _fit_brightness(tmp_path / "c", "fp32", steps=150)
+    loss, model, _, _ = _fit_brightness(tmp_path / "l", "fp32", steps=150, channels_last=True)
+    assert model.features[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert not contiguous_model.features[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert loss < 0.2 * label_variance and loss < 2 * contiguous_loss
+    again = _fit_brightness(tmp_path / "again", "fp32", steps=150, channels_last=True)[1]
+    assert all(torch.equal(a, b) for a, b in zip(model.state_dict().values(), again.state_dict().values(), strict=True))
+
+
 def test_an_unknown_precision_is_refused(tmp_path):
     with pytest.raises(ValueError, match="precision must be one of"):
         _fit_brightness(tmp_path, "fp16", steps=1)
+
+
+def test_cosine_lr_warms_up_to_the_peak_then_decays_towards_zero():
+    lr_at = cosine_lr(1e-3, 100, 0.1)
+    lrs = [lr_at(step) for step in range(1, 101)]
+    assert lrs[:10] == pytest.approx([1e-4 * k for k in range(1, 11)])
+    assert lrs[10] == pytest.approx(1e-3)
+    assert all(a > b for a, b in zip(lrs[10:], lrs[11:], strict=False))
+    assert 0 < lrs[-1] < 1e-5
+    assert cosine_lr(1e-3, 10, 0.0)(1) == pytest.approx(1e-3)
+
+
+def test_an_lr_schedule_sets_every_steps_lr_and_leaves_the_optimizer_at_its_peak(tmp_path):
+    dataset = AggregatedDataset(tmp_path, "path2d", (1, 16, 16), 2)
+    dataset.aggregate(1, np.zeros((20, 1, 16, 16), np.uint8), np.zeros((20, 2), np.float32))
+    model = ImagePolicy(1, 16, 2)
+    optimizer = trainable(model, torch.device("cpu"), 1e-3, "fp32")
+    seen = []
+
+    def lr_at(step):
+        seen.append((step, optimizer.param_groups[0]["lr"]))
+        return step * 1e-4
+
+    kwargs = {"batch_size": 4, "device": torch.device("cpu"), "progress": False}
+    train_policy(model, optimizer, dataset, steps=5, generator=torch.Generator(), lr_at=lr_at, **kwargs)
+    assert [step for step, _ in seen] == [1, 2, 3, 4, 5]
+    assert [lr for _, lr in seen[1:]] == pytest.approx([1e-4, 2e-4, 3e-4, 4e-4])  # the lr each step ran at
+    assert optimizer.param_groups[0]["lr"] == 1e-3
