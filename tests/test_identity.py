@@ -31,16 +31,16 @@ def test_a_changed_default_gives_its_runs_an_identity_of_their_own_and_keeps_the
 
     @dataclass
     class LaterWithBaseline(config):
-        lr: float = new_default(config, "lr", 3e-4, added=config().lr)
+        kp1: float = new_default(config, "kp1", 3.0, added=config().kp1)
 
     @dataclass
     class LaterWithout(config):  # the old rule: left out at the current default
-        lr: float = new_default(config, "lr", 3e-4)
+        kp1: float = new_default(config, "kp1", 3.0)
 
     old_default, new_default_run = config(), LaterWithBaseline()
-    assert identifying_settings(new_default_run) == {"lr": 3e-4}
+    assert identifying_settings(new_default_run) == identifying_settings(old_default) | {"kp1": 3.0}
     assert run_identity(new_default_run) != run_identity(old_default)
-    assert run_identity(LaterWithBaseline(lr=config().lr)) == run_identity(old_default), "old runs keep theirs"
+    assert run_identity(LaterWithBaseline(kp1=config().kp1)) == run_identity(old_default), "old runs keep theirs"
     assert run_identity(LaterWithout()) == run_identity(old_default), "without a baseline the two would collide"
     assert run_identity(replace(old_default, seed=1)) != run_identity(old_default)
 
@@ -54,3 +54,4 @@ def test_the_report_recipe_is_the_run_of_the_settings_it_names_and_flags_given_o
         saved = {k: v for k, v in asdict(report).items() if k not in ("recipe", "lr_schedule", "lr_warmup")}
         assert differing_setting(saved, report) is None, "a run saved before the schedule existed is that run"
         assert parse_config(config, "", ["--recipe", "report", "--train-steps", "50"]).train_steps == 50
+        assert run_identity(parse_config(config, "", [])) != run_identity(report)
