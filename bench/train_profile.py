@@ -2,13 +2,15 @@
 
     python -m bench.train_profile                          # path2d's default CNN and minibatch
     python -m bench.train_profile --task franka_pick --steps 50
+    python -m bench.train_profile --training "--no-channels-last"   # under other training settings
 
-The step is the one `common.train.train_policy` takes under the task's default settings (its
-policy, minibatch size, image shift and precision), on random images of the task's observation
-shape, with one torch thread unless --threads says otherwise. The FLOPs are the profiler's count
-for the convolutions and matrix products of the forward pass and the backward pass, which it
-does not count but which costs about twice the forward pass; the peak is one core's: its fp32
-FLOPs per cycle (32 with AVX2's two FMA units, 64 with AVX-512) times its clock in /proc/cpuinfo.
+The step is the one `common.train.train_policy` takes under the task's default settings, or
+those of --training (its policy, minibatch size, image shift, precision and memory layout), on
+random images of the task's observation shape, with one torch thread unless --threads says
+otherwise. The FLOPs are the profiler's count for the convolutions and matrix products of the
+forward pass, and the backward pass, which it does not count, is taken as twice the forward
+pass; the peak is one core's: its fp32 FLOPs per cycle (32 with two 256-bit FMA units, as AVX2 and
+AMD's AVX-512 have; 64 with Intel's AVX-512) times its clock in /proc/cpuinfo.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from common.cli import quiet_interrupt
 
 quiet_interrupt(__name__)  # Ctrl-C while the imports below load ends quietly
 
+import shlex
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -31,6 +34,7 @@ import torch
 from torch.profiler import ProfilerActivity, profile
 
 from common.cli import arg, check_range, guarded, parse_config
+from common.process import tune_thread
 from common.task import load_task
 from common.train import adam_step, random_shift, trainable
 
@@ -43,6 +47,7 @@ class Config:
     """Where one training step's time goes, by operation, and its FLOP rate against one core's peak."""
 
     task: str = arg("path2d", "the task (its package's name) whose default CNN and minibatch are profiled")
+    training: str = arg("", 'training flags on top of the task\'s defaults, e.g. "--no-channels-last"')
     steps: int = arg(100, "profiled training steps, after as many unprofiled ones to warm up")
     threads: int = arg(1, "torch threads")
     rows: int = arg(12, "operations in the table, by their own (self) CPU time")
@@ -60,7 +65,9 @@ def core_peak_gflops() -> tuple[float, str]:
         return 0.0, "no /proc/cpuinfo"
     mhz = next((float(line.split(":")[1]) for line in info.splitlines() if line.startswith("cpu MHz")), 0.0)
     flags = next((line.split(":")[1].split() for line in info.splitlines() if line.startswith("flags")), [])
-    per_cycle = 64 if "avx512f" in flags else 32 if "fma" in flags else 8
+    # Two FMA units of 512 bits (Intel's server cores) or 256 bits (AVX2; AMD's Zen 4 runs AVX-512 on them).
+    wide = "avx512f" in flags and "AuthenticAMD" not in info
+    per_cycle = 64 if wide else 32 if "fma" in flags else 8
     return per_cycle * mhz / 1000, f"{per_cycle} FLOP/cycle x {mhz:.0f} MHz"
 
 
@@ -71,8 +78,9 @@ def profile_steps(cfg: Config) -> tuple[Any, float, str]:
         the profiler's averages by operation, the seconds of a step, and a line naming what ran.
     """
     torch.set_num_threads(cfg.threads)
+    tune_thread()  # as a run's training does: denormal floats flushed to zero
     task = load_task(cfg.task)
-    run = task.config()()
+    run = parse_config(task.config(), "", shlex.split(cfg.training), prog=f"{PROG} --training")
     kwargs = run.task_kwargs()
     env = task.make_env(**kwargs.env)
     shape, action_dim = env.observation_space.shape, env.action_space.shape[0]

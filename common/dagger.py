@@ -321,7 +321,10 @@ def _phase(iteration: int, name: str, seconds: dict[str, float]) -> Iterator[Non
 
 
 def run_name(task: Task, cfg: DaggerConfig) -> str:
-    """The task and every setting that differs from the task's defaults, e.g. franka_pick-beta_base=0.3-seed=1."""
+    """The task and every setting away from its baseline (common/identity.py), e.g. franka_pick-beta_base=0.3-seed=1.
+
+    Baselines, not today's defaults: the name of a run's folder stays its own when a default changes.
+    """
     settings = identifying_settings(cfg)
     if cfg.demos:  # by content, as in the run's identity
         settings["demos"] = settings["demos"].split(":")[-1][:12]

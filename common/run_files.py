@@ -31,7 +31,7 @@ from common.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from common.dataset import SHARD_GLOB, AggregatedDataset, digest, shard_path
 from common.fileio import atomic_write_bytes, missing_folders
 from common.identity import PATH_SETTINGS, added_default, differing_setting, run_identity
-from common.settings import TaskKwargs
+from common.settings import RECIPES, TaskKwargs
 
 METRICS_FILE = "metrics.jsonl"
 MANIFEST_FILE = "run.json"
@@ -248,7 +248,8 @@ class RunFiles:
         if name is not None:
             flag = "--" + name.replace("_", "-")
             used = saved.get(name, added_default(type(self.cfg), name))
-            raise ResumeError(f"cannot resume: {flag} is {self.config[name]!r} but the saved run used {used!r}")
+            hint = " (--recipe report sets the report's training settings)" if name in RECIPES["report"] else ""
+            raise ResumeError(f"cannot resume: {flag} is {self.config[name]!r} but the saved run used {used!r}{hint}")
         if manifest["run_id"] != self.run_id:  # every setting agrees: the demonstrations, or a default moved
             why = "another --demos shard?" if self.cfg.demos else "saved before a default it holds changed"
             raise ResumeError(

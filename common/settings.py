@@ -129,17 +129,14 @@ class DaggerConfig(CollectionSettings):
         choices=tuple(RECIPES),
         presets=RECIPES,
     )
-    # The defaults of lr, lr_schedule, train_steps and channels_last (and franka_pick's val_every) are the
-    # cheaper recipe of docs/studies/run_cost.md; --recipe report gives the report's, which they replaced.
-    lr: float = arg(1e-3, "Adam learning rate (the peak one under --lr-schedule cosine)", added=1e-4)
+    lr: float = arg(1e-4, "Adam learning rate (the peak one under --lr-schedule cosine)")
     lr_schedule: str = arg(
-        "cosine",
+        "constant",
         "learning rate over each iteration's steps: constant, or cosine (a linear warm-up, then a cosine decay)",
         choices=LR_SCHEDULES,
-        added="constant",
     )
     lr_warmup: float = arg(0.1, "--lr-schedule cosine: the share of each iteration's steps that ramp the lr up")
-    train_steps: int = arg(200, "gradient steps per iteration, warm-starting from the previous policy", added=600)
+    train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
     retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
     batch_size: int = arg(64, "minibatch size")
     precision: str = arg(
@@ -149,10 +146,9 @@ class DaggerConfig(CollectionSettings):
         choices=PRECISIONS,
     )
     channels_last: bool = arg(
-        True,
+        False,
         "train in the channels-last memory layout, whose convolution kernels are faster on a CPU; other floats, "
         "so another run (bf16 always trains so)",
-        added=False,
     )
     augment_shift: int = arg(0, "translate each training image by up to this many pixels (0: off)")
     val_episodes: int = arg(50, "validation episodes scored after each validated iteration")

@@ -179,9 +179,8 @@ def train_policy(
     """
     train_idx, val_idx = _split(len(dataset))
     _check_precision(precision)
-    bf16, running = precision == "bf16", []
+    bf16, running, peak = precision == "bf16", [], optimizer.param_groups[0]["lr"]
     model.train()
-    peak = optimizer.param_groups[0]["lr"]
     for step in progress_bar(range(1, steps + 1), desc="train", leave=False, enabled=progress):
         if lr_at is not None:
             _set_lr(optimizer, lr_at(step))

@@ -41,7 +41,11 @@ class Config(DaggerConfig):
     # few starts (docs/studies/franka_steps_per_iter.md).
     steps_per_iter: int = new_default(DaggerConfig, "steps_per_iter", 600)
     beta_base: float = new_default(DaggerConfig, "beta_base", 0.3)
-    # 200 steps, path2d's, are not yet measured here.
+    # A cosine learning rate from a peak of 1e-3 over half the report's Adam steps, and validation every
+    # other iteration: half the CPU time of the report's settings (--recipe report) at their success
+    # (docs/studies/run_cost.md).
+    lr: float = new_default(DaggerConfig, "lr", 1e-3, added=1e-4)
+    lr_schedule: str = new_default(DaggerConfig, "lr_schedule", "cosine", added="constant")
     train_steps: int = new_default(DaggerConfig, "train_steps", 300, added=600)
     augment_shift: int = new_default(DaggerConfig, "augment_shift", 2)
     # The gated expert: ahead of blend and of BC on every Franka test, with the same labels and steps
@@ -50,8 +54,6 @@ class Config(DaggerConfig):
     gate_threshold: float = new_default(DaggerConfig, "gate_threshold", 0.5)
     # 50 episodes picked worse iterations of the same runs (docs/studies/franka_wall_time.md).
     val_episodes: int = new_default(DaggerConfig, "val_episodes", 100)
-    # Validation is the larger part of a run's CPU time once training takes 300 steps; every other
-    # iteration halves it and changes no weight (docs/studies/run_cost.md).
     val_every: int = new_default(DaggerConfig, "val_every", 2, added=1)
     # Validation plays in an env process while the next iteration collects and trains with one thread,
     # each on a core of its own: the weights of validating in the run's env, sooner than with two env

@@ -54,4 +54,3 @@ def test_the_report_recipe_is_the_run_of_the_settings_it_names_and_flags_given_o
         saved = {k: v for k, v in asdict(report).items() if k not in ("recipe", "lr_schedule", "lr_warmup")}
         assert differing_setting(saved, report) is None, "a run saved before the schedule existed is that run"
         assert parse_config(config, "", ["--recipe", "report", "--train-steps", "50"]).train_steps == 50
-        assert run_identity(parse_config(config, "", [])) != run_identity(report)

@@ -223,6 +223,18 @@ def test_a_resume_is_refused_naming_any_setting_that_differs_from_the_saved_run(
     files.close()
 
 
+def test_a_franka_run_of_the_report_settings_resumes_under_recipe_report_and_is_told_so_without(tmp_path):
+    dirs = ["--models-dir", str(tmp_path / "m"), "--data-dir", str(tmp_path / "d"), "--device", "cpu"]
+    saved = RunFiles("franka_pick", parse_config(FrankaConfig, "", [*dirs, "--recipe", "report"]))
+    saved.open()
+    saved.close()
+    with pytest.raises(ResumeError, match=r"--lr is 0.001 but the saved run used 0.0001 \(--recipe report sets"):
+        RunFiles("franka_pick", parse_config(FrankaConfig, "", [*dirs, "--resume"])).open()
+    files = RunFiles("franka_pick", parse_config(FrankaConfig, "", [*dirs, "--resume", "--recipe", "report"]))
+    assert files.open() == 0
+    files.close()
+
+
 def test_a_run_with_demos_cannot_resume_without_them_nor_with_others(tmp_path):
     demos, others = _shard(tmp_path / "demo.pkl"), _shard(tmp_path / "other.pkl", n=4)
     dirs = ["--models-dir", tmp_path / "m", "--data-dir", tmp_path / "d"]
