@@ -40,6 +40,14 @@ DEVICES = re.compile(r"auto|cpu|cuda(:[0-9]+)?")
 MINARI_ID = re.compile(r"(?:[\w:.-]+/)*[\w:.-]+-v\d+")  # a Minari dataset id: (namespace/)name-vN
 
 
+def _as_flag(name: str, value: Any) -> str:
+    """A setting as the command line gives it: --name value, or --name / --no-name for a boolean."""
+    flag = name.replace("_", "-")
+    if isinstance(value, bool):
+        return f"--{flag}" if value else f"--no-{flag}"
+    return f"--{flag} {value}"
+
+
 def check_device(name: str) -> None:
     """Raise ValueError naming --device unless `name` is a device this project runs on, on any machine."""
     if not DEVICES.fullmatch(name):
@@ -124,7 +132,7 @@ class DaggerConfig(CollectionSettings):
     recipe: str = arg(
         "default",
         "training recipe: default (the defaults shown), or report (the report's: "
-        + ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in RECIPES["report"].items())
+        + " ".join(_as_flag(k, v) for k, v in RECIPES["report"].items())
         + "); flags given still override it",
         choices=tuple(RECIPES),
         presets=RECIPES,
