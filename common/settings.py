@@ -155,8 +155,8 @@ class DaggerConfig(CollectionSettings):
     )
     channels_last: bool = arg(
         False,
-        "train in the channels-last memory layout, whose convolution kernels are faster on a CPU; other floats, "
-        "so another run (bf16 always trains so)",
+        "train in the channels-last memory layout: other floats, so another run, and no faster on the CPUs of "
+        "docs/studies/run_cost.md (bf16 always trains so)",
     )
     augment_shift: int = arg(0, "translate each training image by up to this many pixels (0: off)")
     val_episodes: int = arg(50, "validation episodes scored after each validated iteration")
