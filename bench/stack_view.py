@@ -11,8 +11,8 @@ share of the image over the expert's episodes and, with --model, over that check
 that fills the image leaves the policy nothing to act on. The camera does not change the physics,
 so each episode is played once, under the stack's camera, and its actions are replayed under the
 others. With --figure it draws, one row per camera, the images of one expert episode at its start,
-twice while a cube is carried and at its end. With --step-cost it times an Adam step of the CNN on
-one view and on the stack's two.
+twice while a cube is carried and at its end, and a last row of the camera in the hand. With
+--step-cost it times an Adam step of the CNN on one view and on all of the stack's.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from common.image import to_grayscale
 from common.process import torch_threads
 from common.rollout import Actor, expert_actor, policy_actor
 from franka_pick.env import Camera
-from franka_pick.stack import MAX_CUBES, STACK_CAMERA, FrankaStackEnv
+from franka_pick.stack import MAX_CUBES, STACK_CAMERA, STACK_VIEWS, VIEWS, FrankaStackEnv
 from franka_pick.task import TASK, make_env, make_expert
 
 PROG = "python -m bench.stack_view"
@@ -60,8 +60,8 @@ class Config:
     seeds: int = arg(5, "episodes the grays and the arm's share are read in, seeds 0..N-1")
     model: str = arg("", "also read the arm's share on the states this stack checkpoint drives to")
     model_camera: str = arg("side", "the camera --model was trained with", choices=tuple(CAMERAS))
-    figure: str = arg("", "also draw one expert episode's images from every camera into this PNG")
-    step_cost: int = arg(0, "also time this many Adam steps of the stack's CNN, on one view and on its two")
+    figure: str = arg("", "also draw one expert episode's images from every camera, the hand's last, into this PNG")
+    step_cost: int = arg(0, "also time this many Adam steps of the stack's CNN, on one view and on all of its views")
 
     def __post_init__(self) -> None:
         check_range(self, 1, MAX_CUBES, "cubes")
@@ -115,8 +115,14 @@ def robot_share(cubes: int, camera: Camera, episodes: list[list[np.ndarray]]) ->
     return np.array(shares)
 
 
-def episode_images(cubes: int, camera: Camera) -> np.ndarray:
-    """The seed-0 expert episode's images at its start, at FIGURE_STEPS and at its end, side by side."""
+def episode_images(cubes: int, camera: Camera | None = None, view: int = 0) -> np.ndarray:
+    """The seed-0 expert episode's images at its start, at FIGURE_STEPS and at its end, side by side.
+
+    Args:
+        cubes: cubes in the tower.
+        camera: the fixed camera in the place of the observation's first; None: STACK_CAMERA.
+        view: which of the observation's images (STACK_VIEWS) to show.
+    """
     env = make_env(variant="stack", cubes=cubes, camera=camera)
     expert = make_expert(env)
     obs, info = env.reset(seed=0)
@@ -128,7 +134,7 @@ def episode_images(cubes: int, camera: Camera) -> np.ndarray:
         if terminated or truncated:
             break
     env.close()
-    return np.concatenate([np.kron(frame[0], np.ones((3, 3), np.uint8)) for frame in [*frames, obs]], axis=1)
+    return np.concatenate([np.kron(frame[view], np.ones((3, 3), np.uint8)) for frame in [*frames, obs]], axis=1)
 
 
 def print_robot_shares(cfg: Config) -> None:
@@ -179,12 +185,16 @@ def main(argv: list[str] | None = None) -> None:
     env.close()
     print_robot_shares(cfg)
     if cfg.step_cost:
-        one, two = (step_seconds(views, cfg.step_cost) for views in (1, 2))
-        print(f"\nan Adam step on 64 images, one thread: 1 view {one * 1e3:.1f} ms, 2 views {two * 1e3:.1f} ms")
+        one, all_views = (step_seconds(views, cfg.step_cost) for views in (1, VIEWS))
+        print(
+            f"\nan Adam step on 64 images, one thread: 1 view {one * 1e3:.1f} ms, "
+            f"{VIEWS} views {all_views * 1e3:.1f} ms"
+        )
     if cfg.figure:
         import imageio.v3 as iio
 
         rows = [episode_images(cfg.cubes, camera) for camera in CAMERAS.values()]
+        rows.append(episode_images(cfg.cubes, view=STACK_VIEWS.index("wrist")))
         with output_of("--figure", cfg.figure):
             atomic_write_bytes(cfg.figure, iio.imwrite("<bytes>", np.concatenate(rows, axis=0), extension=".png"))
         print(f"wrote {cfg.figure}")

@@ -104,7 +104,7 @@ class Config(DaggerConfig):
 
     def task_kwargs(self) -> TaskKwargs:
         """The env's image size, start range, success radius and criterion, variant, goal mode; the CNN's image size
-        and, for the stack's two views, its input channels."""
+        and, for the stack's views, its input channels."""
         env = {
             "image_size": self.image_size,
             "obj_range": self.obj_range,

@@ -325,6 +325,10 @@ class FrankaPickEnv(gym.Env):
         """The RGB image (size, size, 3) of the policy's camera or of the overview camera."""
         return self.camera_image(size, view)[0]
 
+    def _view_arguments(self, view: str) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """getCameraImage's view matrix, projection matrix and light direction for the camera `view`."""
+        return self._views[view]
+
     def camera_image(
         self, size: int, view: str = "policy", bodies: bool = False
     ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -333,7 +337,7 @@ class FrankaPickEnv(gym.Env):
         Without shadows, and without the body mask unless asked for: both cost render time and
         the observation needs neither.
         """
-        view_matrix, projection, light = self._views[view]
+        view_matrix, projection, light = self._view_arguments(view)
         _, _, rgba, _, mask = self.sim.physics_client.getCameraImage(
             size,
             size,

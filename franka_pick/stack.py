@@ -47,16 +47,20 @@ DISTANCE_THRESHOLD = 0.05  # the goal square's half width by default, as the pic
 # from the hand's, the goal's and the table's (python -m bench.stack_view prints them). An orange
 # third cube was as gray as the green one at its edges.
 CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (0.95, 0.85, 0.2, 1.0))
-# The policy sees the tower through two cameras, one image each (VIEWS channels). From the -y side,
+# The policy sees the tower through three cameras, one image each (VIEWS). From the -y side,
 # looking along +y, the tower's height, the loose cubes and the fingers are in view and the arm
 # spans the image's width instead of coming between the camera and the table; but a cube's y is
 # its depth there, so a hand beside a cube looks as if it held it. The pick variant's camera,
 # beyond the goal, sees y across its image and x down it, and the hand over the tower hides the
 # loose cubes behind it, which the side view shows. From the front left a student's raised arm
-# filled the image (python -m bench.stack_view --model ...).
+# filled the image (python -m bench.stack_view --model ...). Neither fixed camera resolves a
+# cube, about 4 pixels wide, finely enough to grasp it among others: the camera in the hand
+# (WristCamera) sees the cube below the fingers grow as they come down, and between them once
+# they are around it.
 STACK_CAMERA = Camera(target=(0.08, 0.0, 0.06), distance=0.55, yaw=0.0, pitch=-35.0, fov=45.0)
 SECOND_CAMERA = Camera()
-VIEWS = 2
+STACK_VIEWS = ("policy", "second", "wrist")  # FrankaStackEnv's cameras, in the observation's order
+VIEWS = len(STACK_VIEWS)
 # Episode limits by the number of cubes: at least twice the 95th percentile of the expert's
 # successful episodes, so that a student has time to recover (docs/studies/stack.md).
 MAX_STEPS = {1: 80, 2: 280, 3: 450}
@@ -64,6 +68,32 @@ MAX_STEPS = {1: 80, 2: 280, 3: 450}
 # friction, so that a cube lowered onto another does not slide off it.
 CUBE_MASS = 1.0
 CUBE_FRICTION = 1.0
+
+
+@dataclass(frozen=True)
+class WristCamera:
+    """A camera fixed to the hand, `height` above the fingers' centre, looking straight down.
+
+    panda-gym's end-effector control keeps the hand's orientation, so the camera follows the
+    fingers' centre alone; the image's top points along +x, away from the robot's base.
+
+    Args:
+        height: how far above the fingers' centre the camera sits (m): between the fingers, below the palm.
+        fov: vertical field of view (degrees): wide enough to see the cube beside the fingers as they descend.
+    """
+
+    height: float = 0.07
+    fov: float = 70.0
+
+    def view_arguments(self, ee: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """getCameraImage's view matrix, projection matrix and light direction, the fingers' centre at `ee`."""
+        eye = np.asarray(ee, dtype=np.float64) + (0.0, 0.0, self.height)
+        view = p.computeViewMatrix(eye.tolist(), (eye - (0.0, 0.0, 1.0)).tolist(), (1.0, 0.0, 0.0))
+        projection = p.computeProjectionMatrixFOV(fov=self.fov, aspect=1.0, nearVal=0.01, farVal=2.0)
+        return tuple(view), tuple(projection), (0.0, 0.0, 1.0)  # lit from the camera, as the fixed ones
+
+
+WRIST_CAMERA = WristCamera()
 
 
 def level_height(level: int) -> float:
@@ -205,7 +235,7 @@ def cube_name(k: int) -> str:
 
 
 class FrankaStackEnv(FrankaPickEnv):
-    """Stack N cubes into a tower on the goal square, seen through two cameras (STACK_CAMERA, SECOND_CAMERA).
+    """Stack N cubes into a tower on the goal square, seen through three cameras (STACK_VIEWS).
 
     Success: all N cubes stacked (tower_height), every cube slower than PLACED_MAX_SPEED, touched
     by no link of the robot, the fingers open wider than PLACED_MIN_FINGERS, for PLACED_STEPS
@@ -226,12 +256,17 @@ class FrankaStackEnv(FrankaPickEnv):
         super().__init__(max_steps=MAX_STEPS[self.cubes] if max_steps is None else max_steps, **kwargs)
         second = SECOND_CAMERA
         self._views["second"] = (second.view_matrix(), second.projection_matrix(), second.light_direction())
+        self.wrist = WRIST_CAMERA
         self.observation_space = gym.spaces.Box(0, 255, (VIEWS, self.image_size, self.image_size), np.uint8)
 
+    def _view_arguments(self, view: str) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        if view == "wrist":
+            return self.wrist.view_arguments(self.robot.get_ee_position())
+        return super()._view_arguments(view)
+
     def _get_obs(self) -> np.ndarray:
-        """The policy camera's gray image over the second camera's, (VIEWS, size, size)."""
-        views = [to_grayscale(self._camera_image(self.image_size, view)) for view in ("policy", "second")]
-        return np.concatenate(views)
+        """The gray images of STACK_VIEWS' cameras, one over the other, (VIEWS, size, size)."""
+        return np.concatenate([to_grayscale(self._camera_image(self.image_size, view)) for view in STACK_VIEWS])
 
     def _make_scene(self, obj_range: float, distance_threshold: float, variant: str, goal_mode: str) -> StackScene:
         if goal_mode != "fixed":

@@ -19,6 +19,8 @@ from franka_pick.stack import (
     MIN_CUBE_SPACING,
     MIN_START_BEHIND_GOAL,
     STACK_TOLERANCE,
+    STACK_VIEWS,
+    VIEWS,
     FrankaStackEnv,
     level_height,
     next_move,
@@ -111,6 +113,30 @@ def test_a_tower_still_in_the_fingers_is_no_success():
             if terminated:
                 break
         assert held_on_the_square and terminated and not info["grasp"] and info["fingers"] > OBJECT_SIZE
+    finally:
+        env.close()
+
+
+def test_the_hand_camera_follows_the_fingers_and_sees_the_cube_between_them():
+    env = make_env(variant="stack", cubes=1, image_size=32)
+    expert = TASK.make_expert(env)
+    wrist = STACK_VIEWS.index("wrist")
+    try:
+        obs, info = env.reset(seed=0)
+        assert obs.shape == (VIEWS, 32, 32)
+        cube = env.sim._bodies_idx["cube_0"]
+        below_at_start = env.camera_image(32, "wrist", bodies=True)[1][16, 16]
+        images = [obs]
+        while not info["grasp"]:
+            obs, _, _, truncated, info = env.step(expert(info))
+            images.append(obs)
+            assert not truncated
+        # High over the table at the start, the hand sees no cube below it; holding it, the cube
+        # fills the middle of its image, which has changed far more than the fixed cameras' have.
+        below_at_grasp = env.camera_image(32, "wrist", bodies=True)[1][16, 16]
+        assert below_at_start != cube and below_at_grasp == cube
+        change = np.abs(images[-1].astype(int) - images[0].astype(int)).mean(axis=(1, 2))
+        assert change[wrist] > 2 * max(np.delete(change, wrist))
     finally:
         env.close()
 
