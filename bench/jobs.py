@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from datetime import datetime
 from pathlib import Path
 from typing import Any, NamedTuple, TextIO
@@ -179,11 +179,19 @@ def train_all(jobs: list[Job], runner: Runner) -> None:
 
 
 def command_flags(cfg: DaggerConfig) -> list[str]:
-    """The flags of a training command that give `cfg`: one per setting that differs from its Config's default."""
-    defaults = asdict(type(cfg)())
+    """The flags of a training command that give `cfg`: one per setting that differs from its Config's default.
+
+    A preset given (--recipe report) comes with every setting it sets, even one at its Config's
+    default: left out, that one would take the preset's value instead.
+    """
+    defaults, values = asdict(type(cfg)()), asdict(cfg)
+    given = {name for name, value in values.items() if value != defaults[name]}
+    for f in fields(cfg):
+        if f.name in given:
+            given |= set(f.metadata.get("presets", {}).get(values[f.name], {}))
     flags = []
-    for name, value in asdict(cfg).items():
-        if value == defaults[name]:
+    for name, value in values.items():
+        if name not in given:
             continue
         flag = name.replace("_", "-")
         # --name=value: a value that starts with "-" would read as another flag.

@@ -350,6 +350,16 @@ def test_every_benchmark_method_trains_from_its_command_line(task):
         assert _parse(config, *command_flags(cfg)) == cfg
 
 
+def test_a_benchmark_run_under_a_preset_trains_with_the_settings_given_beside_it():
+    # The lr given beside --recipe report is the Franka's default; the command must not lose it to the preset.
+    from bench.jobs import changed_settings, command_flags
+
+    base = FrankaConfig()
+    cfg = dataclasses.replace(base, **changed_settings(base, "--recipe report --lr 1e-3", "--training", "b", "--s"))
+    assert (cfg.lr, cfg.train_steps) == (1e-3, 600)
+    assert _parse(FrankaConfig, *command_flags(cfg)) == cfg
+
+
 def test_a_default_without_effect_stays_silent():
     # The Franka's default gate does nothing when the expert always acts: a BC run by hand.
     assert _parse(FrankaConfig, "--beta-base", "1").gate_threshold == 0.5
