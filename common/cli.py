@@ -33,7 +33,8 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
 
     A field's type is its default's; a field whose metadata has positional=True is a positional
     argument; "choices" restricts its values; "presets" ({value: {field: value}}) makes a field a
-    preset, whose value sets the fields it names that the command line leaves out. Bad values, including those that
+    preset, whose value sets the fields it names that the command line leaves out (two presets
+    that set one of them apart end the program). Bad values, including those that
     `cls.__post_init__` rejects with ValueError, end the program with one line on stderr and
     exit code 2. So do settings that the command line sets away from their defaults where, under the
     other settings, they would change nothing (the dataclass's `ineffective_settings()`, if it has one:
@@ -54,10 +55,15 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
             choices = meta.get("choices")
             group.add_argument(flag, type=type(f.default), default=f.default, choices=choices, **kwargs)
     args, given = vars(parser.parse_args(argv)), _given(parser, argv)
+    set_by: dict[str, str] = {}  # a setting a preset set -> that preset, as flag and value
     for f in dataclasses.fields(cls):
+        preset = f"{_flag(f.name)} {args[f.name]}"
         for name, value in f.metadata.get("presets", {}).get(args[f.name], {}).items():
-            if name not in given:
-                args[name] = value
+            if name in given:
+                continue
+            if name in set_by and args[name] != value:
+                fail(f"{set_by[name]} and {preset} set {_flag(name)} apart: give it", parser.prog)
+            args[name], set_by[name] = value, preset
     try:
         cfg = cls(**args)
     except ValueError as e:
@@ -154,6 +160,17 @@ def describe_os_error(e: OSError) -> str:
     if e.filename is None:
         return e.strerror or str(e)
     return f"{e.filename}: {e.strerror or e}"
+
+
+def as_flags(settings: dict[str, Any]) -> str:
+    """Settings as the command line gives them: --name value, or --name / --no-name for a boolean."""
+    flags = []
+    for name, value in settings.items():
+        if isinstance(value, bool):
+            flags.append(_flag(name) if value else "--no-" + _flag(name)[2:])
+        else:
+            flags.append(f"{_flag(name)} {value}")
+    return " ".join(flags)
 
 
 def _flag(name: str) -> str:

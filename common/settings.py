@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from common.beta import SCHEDULES, beta_schedule
-from common.cli import SEED_LIMIT, arg, check_choices, check_finite, check_range
+from common.cli import SEED_LIMIT, arg, as_flags, check_choices, check_finite, check_range
 from common.fileio import check_folder_writable
 from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 
@@ -38,14 +38,6 @@ MIN_FIRST_SAMPLES = 2
 PRECISIONS = ("fp32", "bf16")
 DEVICES = re.compile(r"auto|cpu|cuda(:[0-9]+)?")
 MINARI_ID = re.compile(r"(?:[\w:.-]+/)*[\w:.-]+-v\d+")  # a Minari dataset id: (namespace/)name-vN
-
-
-def _as_flag(name: str, value: Any) -> str:
-    """A setting as the command line gives it: --name value, or --name / --no-name for a boolean."""
-    flag = name.replace("_", "-")
-    if isinstance(value, bool):
-        return f"--{flag}" if value else f"--no-{flag}"
-    return f"--{flag} {value}"
 
 
 def check_device(name: str) -> None:
@@ -132,7 +124,7 @@ class DaggerConfig(CollectionSettings):
     recipe: str = arg(
         "default",
         "training recipe: default (the defaults shown), or report (the report's: "
-        + " ".join(_as_flag(k, v) for k, v in RECIPES["report"].items())
+        + as_flags(RECIPES["report"])
         + "); flags given still override it",
         choices=tuple(RECIPES),
         presets=RECIPES,

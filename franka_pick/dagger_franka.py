@@ -1,10 +1,12 @@
 """Train a CNN to pick and place with the Franka from pixels with DAgger, taught by the FSM expert.
 
-python -m franka_pick.dagger_franka                   # the report's b = 0.3, lr = 1e-4, e = 0.05; T = 600
+python -m franka_pick.dagger_franka                   # the report's b = 0.3 and e = 0.05, T = 600, the gated expert
+python -m franka_pick.dagger_franka --recipe report   # the report's lr 1e-4 and 600 Adam steps per iteration too
 python franka_pick/dagger_franka.py                   # the same, run as a file
 python -m franka_pick.dagger_franka --steps-per-iter 200   # the report's T, with which b = 0.3 learns far less
 python -m franka_pick.dagger_franka --variant sort --models-dir models/franka_sort --data-dir data/franka_sort
 python -m franka_pick.dagger_franka --success placed --models-dir models/franka_place --data-dir data/franka_place
+python -m franka_pick.dagger_franka --variant stack --models-dir models/franka_stack --data-dir data/franka_stack
 python -m franka_pick.dagger_franka --help            # every flag and its default
 """
 
@@ -22,12 +24,12 @@ quiet_interrupt(__name__)  # Ctrl-C while the imports below load ends quietly
 
 from dataclasses import dataclass
 
-from common.cli import arg, check_range, new_default
+from common.cli import arg, as_flags, check_range, new_default
 from common.dagger import dagger_main
 from common.settings import DaggerConfig, TaskKwargs
 from franka_pick.env import MAX_STEPS, SUCCESS_MODES
 from franka_pick.scene import GOAL_MODES
-from franka_pick.stack import MAX_CUBES, VIEWS
+from franka_pick.stack import MAX_CUBES, STACK_TRAINING, VIEWS
 from franka_pick.task import TASK, VARIANTS
 
 
@@ -65,8 +67,10 @@ class Config(DaggerConfig):
     variant: str = arg(
         "pick",
         "pick: the cube to the goal; sort: a cube or a sphere, each to its own goal; stack: a tower of --cubes cubes "
-        "on the goal, in the order of their shades (see franka_pick/stack.py)",
+        "on the goal, in the order of their shades (see franka_pick/stack.py), trained by default with "
+        + as_flags(STACK_TRAINING),
         choices=VARIANTS,
+        presets={"stack": STACK_TRAINING},
     )
     cubes: int = arg(3, f"--variant stack: how many cubes the tower has, 1 to {MAX_CUBES}")
     goal_mode: str = arg(

@@ -64,6 +64,10 @@ VIEWS = len(STACK_VIEWS)
 # Episode limits by the number of cubes: at least twice the 95th percentile of the expert's
 # successful episodes, so that a student has time to recover (docs/studies/stack.md).
 MAX_STEPS = {1: 80, 2: 280, 3: 450}
+# The stack's training settings, which --variant stack sets unless they are given: 12,000 labels
+# per cube of a tower of 3, at the pick's half an Adam step per label, and 10 validation episodes,
+# since a student's failing episodes last the 450 steps of the limit (docs/studies/stack.md).
+STACK_TRAINING = {"iterations": 30, "steps_per_iter": 1200, "train_steps": 600, "val_episodes": 10}
 # The pick variant's cube mass (lighter cubes swayed more in the fingers); twice PyBullet's default
 # friction, so that a cube lowered onto another does not slide off it.
 CUBE_MASS = 1.0

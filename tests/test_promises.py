@@ -360,6 +360,32 @@ def test_a_benchmark_run_under_a_preset_trains_with_the_settings_given_beside_it
     assert _parse(FrankaConfig, *command_flags(cfg)) == cfg
 
 
+def test_the_stack_variant_trains_with_its_own_settings_unless_they_are_given():
+    from franka_pick.stack import STACK_TRAINING
+
+    stack = _parse(FrankaConfig, "--variant", "stack")
+    assert {k: getattr(stack, k) for k in STACK_TRAINING} == STACK_TRAINING
+    assert _parse(FrankaConfig, "--variant", "stack", "--iterations", "20").iterations == 20
+    assert _parse(FrankaConfig, "--variant", "pick") == FrankaConfig()
+
+
+def test_two_presets_that_set_one_setting_apart_are_refused(capsys):
+    from common.cli import arg
+
+    @dataclasses.dataclass
+    class Presets:
+        size: int = arg(1, "a setting")
+        small: str = arg("no", "a preset", choices=("no", "yes"), presets={"yes": {"size": 2}})
+        large: str = arg("no", "a preset", choices=("no", "yes"), presets={"yes": {"size": 9}})
+
+    assert _parse(Presets, "--small", "yes").size == 2
+    assert _parse(Presets, "--small", "yes", "--large", "yes", "--size", "4").size == 4
+    with pytest.raises(SystemExit) as stop:
+        _parse(Presets, "--small", "yes", "--large", "yes")
+    assert stop.value.code == 2
+    assert "--small yes and --large yes set --size apart: give it" in capsys.readouterr().err
+
+
 def test_a_default_without_effect_stays_silent():
     # The Franka's default gate does nothing when the expert always acts: a BC run by hand.
     assert _parse(FrankaConfig, "--beta-base", "1").gate_threshold == 0.5
