@@ -38,7 +38,7 @@ import gymnasium as gym
 
 from common.cli import arg, run_script
 from common.dataset import DatasetError, ShardIdentity, digest, load_shard, shard_path
-from common.minari_io import episode_buffers, minari, minari_root
+from common.minari_io import episode_buffers, minari, minari_root, store_contiguously
 from common.run_files import MANIFEST_FILE, read_manifest
 from common.settings import TaskKwargs
 from common.task import ROOT, Task, load_task
@@ -149,6 +149,7 @@ def export(cfg: Config) -> None:
             manifest_sha256 = digest(manifest_path.read_bytes())
             run = {"task": task.name, "settings": manifest["config"], "manifest_sha256": manifest_sha256}
             dataset.storage.update_metadata({"dagger_run": json.dumps(run, sort_keys=True)})
+            store_contiguously(Path(staging) / cfg.minari / "data")
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.move(str(Path(staging) / cfg.minari), target)
     size = sum(p.stat().st_size for p in target.rglob("*") if p.is_file())

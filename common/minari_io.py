@@ -29,7 +29,7 @@ from common.story import ACTORS, COLUMNS, UNKNOWN
 ROOT_VARIABLE = "MINARI_DATASETS_PATH"  # where Minari keeps its datasets unless told otherwise
 # What each step's infos carry besides the iteration and beta; a step's place in its episode, and the
 # episode's outcome, are the episode's own. Each info is an HDF5 dataset per episode, whose overhead
-# outweighs a short episode's few bytes of it.
+# of a few hundred bytes outweighs a short episode's few bytes of it.
 INFO_COLUMNS = ("executed", "actor")
 
 
@@ -55,6 +55,30 @@ def minari_root(root: str) -> Iterator[Path]:
             os.environ.pop(ROOT_VARIABLE, None)
         else:
             os.environ[ROOT_VARIABLE] = saved
+
+
+def store_contiguously(data: Path) -> None:
+    """Rewrite a Minari dataset's HDF5 files (in its `data` folder) with each array in one contiguous block.
+
+    The same arrays, attributes and order of episodes. Minari stores every array of an episode
+    chunked, so that the episode can grow, and each chunked array carries an index of a few KB; an
+    exported dataset's episodes never grow.
+    """
+    import h5py  # Minari's HDF5 extra
+
+    def copy(source: Any, target: Any) -> None:
+        target.attrs.update(source.attrs)
+        for name, item in source.items():
+            if isinstance(item, h5py.Group):
+                copy(item, target.create_group(name, track_order=True))
+            else:
+                target.create_dataset(name, data=item[()], dtype=item.dtype).attrs.update(item.attrs)
+
+    for path in data.glob("*.hdf5"):
+        rewritten = path.with_name(path.name + ".contiguous")
+        with h5py.File(path, "r") as source, h5py.File(rewritten, "w", track_order=True) as target:
+            copy(source, target)
+        os.replace(rewritten, path)
 
 
 def episode_buffers(shards: list[dict[str, Any]]) -> list[Any]:

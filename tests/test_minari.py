@@ -20,6 +20,7 @@ from franka_pick.dagger_franka import Config as FrankaConfig
 from path2d.task import TASK
 
 minari = pytest.importorskip("minari", reason="Minari is not installed (pip install -e '.[minari]')")
+h5py = pytest.importorskip("h5py", reason="Minari's HDF5 extra is not installed")
 
 
 def tiny_franka(run_dir: Path, **overrides) -> FrankaConfig:
@@ -113,6 +114,11 @@ def test_an_export_reads_back_bit_for_bit_with_minari(runs, task, tmp_path, monk
     nexts = np.concatenate([s["segments"]["next_observation"] for s in stories])
     assert np.array_equal(np.stack([e.observations[-1] for e in episodes]), nexts)
     assert "dagger_run" in dataset.storage.metadata
+    # Every array in one block: chunked, each carried an index that outweighed a short episode.
+    chunks = []
+    with h5py.File(tmp_path / "dagger" / f"{task}-v0" / "data" / "main_data.hdf5") as file:
+        file.visititems(lambda _, item: chunks.append(item.chunks) if isinstance(item, h5py.Dataset) else None)
+    assert chunks and not any(chunks)
     assert dataset.spec.env_spec.id == __import__(f"{task}.task", fromlist=["TASK"]).TASK.env_id
     env = dataset.recover_environment()
     assert env.observation_space == dataset.observation_space
