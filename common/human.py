@@ -214,10 +214,11 @@ class TeachingWindow(gym.Wrapper):
         world = np.ascontiguousarray(self.env.render())
         surface = pg.surfarray.make_surface(world.transpose(1, 0, 2))
         self.screen.blit(pg.transform.smoothscale(surface, (WINDOW_SIDE, WINDOW_SIDE)), (0, 0))
-        if self.obs is not None:  # the policy's image, gray (1, H, W), four times larger
-            gray = np.repeat(self.obs[0][:, :, None], 3, axis=2)
+        if self.obs is not None:  # the policy's gray images (C, H, W), side by side, enlarged
+            gray = np.repeat(np.concatenate(list(self.obs), axis=1)[:, :, None], 3, axis=2)
             small = pg.surfarray.make_surface(np.ascontiguousarray(gray.transpose(1, 0, 2)))
-            self.screen.blit(pg.transform.scale(small, (PANEL_WIDTH - 32, PANEL_WIDTH - 32)), (WINDOW_SIDE + 16, 16))
+            side = PANEL_WIDTH - 32
+            self.screen.blit(pg.transform.scale(small, (side, side // len(self.obs))), (WINDOW_SIDE + 16, 16))
         colour = (255, 160, 64) if self.driver == "person" else (160, 220, 160)
         lines = [
             ("PAUSED" if self.paused else f"driving: {self.driver}", colour),

@@ -13,7 +13,7 @@ from tiny_run import tiny_config
 import common.collection as collection
 from common.collection import collect
 from common.dagger import run_dagger
-from common.human import PersonGate, ScriptedPerson, TeachingWindow, open_window
+from common.human import PANEL_WIDTH, WINDOW_SIDE, PersonGate, ScriptedPerson, TeachingWindow, open_window
 from franka_pick import task as franka
 from path2d.env import Path2DEnv
 from path2d.task import TASK, TEACHING
@@ -131,6 +131,21 @@ def test_the_franka_keys_nearest_an_action_steer_along_it():
         steered = franka.steer(controls, {}, np.ones(4))
         assert np.dot(steered[:3], action[:3]) > 0.5 * np.linalg.norm(action[:3])
         assert np.sign(steered[3]) == np.sign(action[3])
+
+
+def test_the_window_shows_every_image_the_policy_sees():
+    env = franka.make_env(variant="stack", cubes=1, image_size=16, render_mode="rgb_array", render_size=32)
+    window = TeachingWindow(env, franka.TEACHING, fps=0)
+    try:
+        window.obs = np.stack([np.full((16, 16), 60 * (k + 1), np.uint8) for k in range(3)])
+        window._draw()
+        pixels = window.pygame.surfarray.pixels3d(window.screen)
+        side = PANEL_WIDTH - 32
+        shown = [int(pixels[WINDOW_SIDE + 16 + side * (2 * k + 1) // 6, 16 + side // 6, 0]) for k in range(3)]
+        del pixels  # the surface stays locked while its pixel array lives
+        assert shown == [60, 120, 180]
+    finally:
+        window.close()
 
 
 class QuitAtIteration(ScriptedPerson):
