@@ -29,7 +29,7 @@ from common.story import ACTORS, COLUMNS, UNKNOWN
 ROOT_VARIABLE = "MINARI_DATASETS_PATH"  # where Minari keeps its datasets unless told otherwise
 # What each step's infos carry besides the iteration and beta; a step's place in its episode, and the
 # episode's outcome, are the episode's own. Each info is an HDF5 dataset per episode, whose overhead
-# of a few hundred bytes outweighs a short episode's few bytes of it.
+# outweighs a short episode's few bytes of it.
 INFO_COLUMNS = ("executed", "actor")
 
 
@@ -61,8 +61,8 @@ def store_contiguously(data: Path) -> None:
     """Rewrite a Minari dataset's HDF5 files (in its `data` folder) with each array in one contiguous block.
 
     The same arrays, attributes and order of episodes. Minari stores every array of an episode
-    chunked, so that the episode can grow, and each chunked array carries an index of a few KB; an
-    exported dataset's episodes never grow.
+    chunked, so that the episode can grow, and each chunked array carries an index of its own; an
+    exported dataset's episodes never grow (docs/studies/datasets.md).
     """
     import h5py  # Minari's HDF5 extra
 
