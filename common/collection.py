@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,10 @@ from common.story import StoryRecorder, counts
 from common.task import Expert, Task
 
 COLLECTION_SEED = 10_000_000  # collection episodes' seeds are drawn at or above it (see common/dagger.py)
+# Under --labels expert a collection stores only the steps the expert drives, which grow rare as the
+# student learns: it ends after this many times its labelled steps have been played, labelled or not.
+# The first iteration plays until it has its labels, since D must hold some to train on.
+PLAY_LIMIT = 10
 
 
 # What an iteration of demonstrations counts: no step played, the expert's data throughout.
@@ -82,16 +87,15 @@ def collect(
     noise: float = 0.0,
     gate: Gate | None = None,
     expert_name: str = "expert",
+    play_limit: float = math.inf,
 ) -> Collected:
     """Store `steps` labelled steps of pi_i = beta pi* + (1 - beta) pi_hat, restarting episodes as they end.
-
-    Whoever acts, each stored label is the expert's action on the stored image's state (common/story.py).
 
     Args:
         env, expert: the task's env and expert, which labels every state and acts with weight (blend)
             or probability (switch) `beta`, beside `act`, the student (not called when beta >= 1).
         mixing: "blend" or "switch".
-        steps: how many labelled steps to store.
+        steps, play_limit: how many labelled steps to store, unless `play_limit` env steps come first.
         rng: draws episode seeds, the switch coin and the noise.
         noise: if > 0, the std of Gaussian noise on the executed action, relative to its bound, so that
             D also holds states off the expert's path (as in DART, Laskey et al. 2017).
@@ -101,7 +105,8 @@ def collect(
     gate = gate or NoGate()
     recorder = StoryRecorder(getattr(expert, "phase", None), expert_name)
     obs, info = _reset(env, gate, rng, recorder)
-    while len(recorder.images) < steps:
+    played = 0
+    while len(recorder.images) < steps and played < play_limit:
         a_star = expert(info)
         action, w = _mixture(a_star, act, obs, info, beta=beta, mixing=mixing, rng=rng)
         try:
@@ -115,6 +120,7 @@ def collect(
         if noise > 0:  # on the executed action, never on the label
             action = action + rng.normal(0.0, noise, size=action.shape) * env.action_space.high
         obs, reward, terminated, truncated, info = env.step(action)
+        played += 1
         recorder.record(turn, w, (action, obs, reward, terminated, truncated, info))
         if terminated or truncated:
             obs, info = _reset(env, gate, rng, recorder)
@@ -207,6 +213,7 @@ class Teacher:
         if self.window is not None:
             self.window.begin(iteration)
         cfg = self.cfg
+        limited = cfg.labels == "expert" and iteration > 1
         return collect(
             self.env,
             self.expert,
@@ -218,6 +225,7 @@ class Teacher:
             noise=cfg.explore_noise,
             gate=self.gate,
             expert_name="expert" if self.window is None else "person",
+            play_limit=PLAY_LIMIT * cfg.steps_per_iter if limited else math.inf,
         )
 
 

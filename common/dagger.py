@@ -84,7 +84,7 @@ def run_dagger(task: Task, cfg: DaggerConfig, stop_after: int | None = None) -> 
             beta = schedule(i)
             rng, generator = iteration_streams(cfg.seed, i)
             collected = run.collect(i, beta, rng)
-            if not len(collected.images):  # a person quit before labelling anything in it
+            if collected.stopped and not len(collected.images):  # a person quit before labelling anything
                 run.save_validated(last=True)
                 break
             fit = run.train(i, generator)
@@ -177,7 +177,7 @@ class DaggerRun:
         with _phase(iteration, "collect", self.seconds), acting_threads():
             collected = self.teacher.collect(iteration, policy_actor(self.policy, self.device), beta, rng)
             self.stopped = collected.stopped
-            if len(collected.images):
+            if len(collected.images) or not collected.stopped:  # a shard per iteration, empty ones too
                 self.shard_digest = self.dataset.aggregate(
                     iteration, collected.images, collected.labels, collected.story
                 )

@@ -16,6 +16,10 @@ Two schemes from the literature keep the student's states but still reach every 
 A `Gate` is the one seam: per episode `reset(seed)`, per step `gate(proposed, expert_action)`
 returns a `Turn` saying whether the expert acts instead of the proposed action and whether the
 step is labelled. A person at the keys is another gate of the same shape.
+
+Every scheme labels each step it plays, whoever drives, as DAgger does. `--labels expert` keeps
+only the labels of the steps the expert drives alone (HG-DAgger's rule, which a person's gate
+follows by nature), so that the oracle's effort is counted as a person's would be.
 """
 
 from __future__ import annotations
@@ -58,6 +62,15 @@ class NoGate:
 
     def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
         return Turn(expert_acts=False, labelled=True)
+
+
+def expert_drives(expert_acts: bool, proposed: np.ndarray, expert_action: np.ndarray) -> bool:
+    """Whether the expert drives a step alone: a gate hands it the step, or the mixture is its own action.
+
+    The mixture is the expert's own where beta is 1 (behaviour cloning, or the first iteration of
+    an exponential schedule) or where the switch coin chose the expert.
+    """
+    return expert_acts or bool(np.array_equal(proposed, expert_action))
 
 
 def action_distance(a: np.ndarray, b: np.ndarray, bound: np.ndarray) -> float:
@@ -125,9 +138,29 @@ class RollIn:
         return self.then(proposed, expert_action)
 
 
+class ExpertStepsOnly:
+    """`then`'s turns, with only the steps the expert drives alone labelled (`--labels expert`).
+
+    Args:
+        then: the gate that decides who acts.
+    """
+
+    def __init__(self, then: Gate) -> None:
+        self.then = then
+
+    def reset(self, seed: int) -> None:
+        self.then.reset(seed)
+
+    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
+        turn = self.then(proposed, expert_action)
+        return turn._replace(labelled=turn.labelled and expert_drives(turn.expert_acts, proposed, expert_action))
+
+
 def make_gate(settings: CollectionSettings, bound: np.ndarray) -> Gate:
     """The gate `settings` describe, for an action space with upper bound `bound`."""
     gate: Gate = NoGate()
     if settings.gate_threshold:
         gate = DistanceGate(settings.gate_threshold, settings.gate_hold, bound)
-    return RollIn(gate, settings.rollin_steps, settings.rollin_labels) if settings.rollin_steps else gate
+    if settings.rollin_steps:
+        gate = RollIn(gate, settings.rollin_steps, settings.rollin_labels)
+    return ExpertStepsOnly(gate) if settings.labels == "expert" else gate

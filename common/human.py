@@ -26,7 +26,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from common.gates import StopCollection, Turn, action_distance
+from common.gates import StopCollection, Turn, action_distance, expert_drives
 
 WINDOW_SIDE = 512  # pixels of the world view: large enough to drive by
 PANEL_WIDTH = 224  # the policy's image and the status beside it
@@ -255,9 +255,7 @@ class PersonGate:
             raise StopCollection("the person quit")
         controls = self.window.controls
         held = controls.taking_over
-        # With beta = 1 (behaviour cloning), or a switch coin that chose the expert, the proposed
-        # action is the person's own: they drive, and the step is theirs to label.
-        labelled = held or bool(np.array_equal(proposed, expert_action))
+        labelled = expert_drives(held, proposed, expert_action)  # the person labels only the steps they drive
         turn = Turn(expert_acts=held, labelled=labelled, takes_over=held and not controls.was_taking_over)
         controls.was_taking_over = held
         self.window.takeovers += turn.takes_over

@@ -20,6 +20,7 @@ from common.image import MAX_IMAGE_SIZE, MIN_IMAGE_SIZE
 
 EXPERTS = ("privileged", "human", "scripted")
 MIXING_MODES = ("blend", "switch")
+LABELINGS = ("all", "expert")
 LR_SCHEDULES = ("constant", "cosine")
 # --recipe: the training settings each recipe gives their defaults; flags given still override them.
 RECIPES: dict[str, dict[str, Any]] = {
@@ -75,6 +76,13 @@ class CollectionSettings:
         0, "expert roll-in: the expert drives each collection episode's first 0..N steps, N drawn per episode (0: off)"
     )
     rollin_labels: bool = arg(True, "expert roll-in: label the roll-in's steps too")
+    labels: str = arg(
+        "all",
+        "which played steps are labelled: all (DAgger's), or expert: only those the expert drives alone, as a "
+        "person labels (HG-DAgger's rule; a collection then plays up to PLAY_LIMIT times its steps, see "
+        "common/collection.py)",
+        choices=LABELINGS,
+    )
     expert: str = arg(
         "privileged",
         "who labels: the task's privileged expert; a person at the keys in a window, who takes over by "
@@ -184,6 +192,12 @@ class DaggerConfig(CollectionSettings):
                 f"--expert {self.expert}: a person drives alone or not at all; use --beta-schedule constant with "
                 "--beta-base 0 (the student drives and the person takes over) or 1 (the person demonstrates)"
             )
+        alone = self.gate_threshold or self.rollin_steps or self.mixing == "switch" or self.beta_base == 1
+        if self.labels == "expert" and self.expert == "privileged" and not alone:
+            raise ValueError(
+                "--labels expert: under --mixing blend the expert never drives alone without a gate "
+                "(--gate-threshold) or a roll-in (--rollin-steps)"
+            )
         check_range(self, 1, 100_000, "iterations", "val_episodes", "val_every")
         check_range(self, MIN_FIRST_SAMPLES, 100_000, "steps_per_iter")
         check_range(self, 0, 64, "num_envs")
@@ -218,11 +232,13 @@ class DaggerConfig(CollectionSettings):
             ineffective["gate_hold"] = "has no effect without a gate (--gate-threshold)"
         if not self.rollin_steps:
             ineffective["rollin_labels"] = "has no effect without a roll-in (--rollin-steps)"
+        if self.expert != "privileged":
+            ineffective["labels"] = f"has no effect with --expert {self.expert}: a person labels only what they drive"
         if self.beta_base == 1:  # beta is 1 at every iteration, under every schedule: the expert always acts
             never = "has no effect when beta is 1 at every iteration (--beta-base 1): the expert always acts"
             # A gate turned off (0) is what behaviour cloning means on a task whose default has one.
             gate = ("gate_threshold", "gate_hold") if self.gate_threshold else ()
-            for name in ("mixing", *gate, *(("rollin_steps",) if self.rollin_labels else ())):
+            for name in ("mixing", "labels", *gate, *(("rollin_steps",) if self.rollin_labels else ())):
                 ineffective.setdefault(name, never)
         return ineffective
 

@@ -9,12 +9,13 @@ import torch
 from tiny_run import tiny_config
 
 from common.cli import new_default
-from common.collection import COLLECTION_SEED, collect
+from common.collection import COLLECTION_SEED, PLAY_LIMIT, collect
 from common.dagger import run_dagger
 from common.dataset import load_shard
-from common.gates import DistanceGate, NoGate, RollIn, Turn, action_distance, make_gate
+from common.gates import DistanceGate, ExpertStepsOnly, NoGate, RollIn, Turn, action_distance, make_gate
 from common.identity import differing_setting
 from common.run_files import RunFiles
+from common.story import ACTORS
 from path2d.dagger_path2d import Config
 from path2d.env import Path2DEnv
 from path2d.task import TASK
@@ -110,6 +111,64 @@ def test_settings_at_their_defaults_collect_exactly_as_without_a_gate():
     gated = collect(env, expert, student, beta=0.5, mixing="switch", steps=50, rng=np.random.default_rng(5), gate=gate)
     np.testing.assert_array_equal(plain.images, gated.images)
     np.testing.assert_array_equal(plain.labels, gated.labels)
+
+
+def test_labels_expert_stores_only_the_steps_the_expert_drives_alone_and_plays_on_for_them():
+    env = Path2DEnv(image_size=32)
+    expert = TASK.make_expert(env)
+
+    def student(obs, info):
+        return np.array([1.0, -1.0], np.float32)
+
+    def run(gate):
+        rng = np.random.default_rng(5)
+        return collect(env, expert, student, beta=0.5, mixing="switch", steps=50, rng=rng, gate=gate)
+
+    every, own = run(NoGate()), run(make_gate(Config(labels="expert", mixing="switch"), env.action_space.high))
+    assert isinstance(make_gate(Config(labels="expert", mixing="switch"), BOUND), ExpertStepsOnly)
+    assert len(own.images) == 50 and own.env_steps > every.env_steps == 50
+    assert set(own.story["columns"]["actor"]) == {ACTORS.index("expert")}
+    # The same episodes, coins and actions: the expert's steps of the labelling-all collection come first.
+    drove = every.story["columns"]["actor"] == ACTORS.index("expert")
+    assert 0 < drove.sum() < 50
+    np.testing.assert_array_equal(own.images[: drove.sum()], every.images[drove])
+    np.testing.assert_array_equal(own.labels[: drove.sum()], every.labels[drove])
+
+
+def test_a_gated_collection_that_labels_only_takeovers_ends_at_its_play_limit():
+    env = Path2DEnv(image_size=32)
+    gate = make_gate(Config(labels="expert", gate_threshold=2.0), env.action_space.high)  # it never fires
+    collected = collect(
+        env,
+        TASK.make_expert(env),
+        lambda obs, info: np.zeros(2, np.float32),
+        beta=0.5,
+        mixing="blend",
+        steps=20,
+        rng=np.random.default_rng(1),
+        gate=gate,
+        play_limit=PLAY_LIMIT * 20,
+    )
+    assert len(collected.images) == 0 and collected.env_steps == PLAY_LIMIT * 20 and not collected.stopped
+    assert collected.story["columns"]["actor"].shape == (0,)
+
+
+def test_labels_expert_is_refused_where_the_expert_never_drives_alone():
+    with pytest.raises(ValueError, match="--labels expert: under --mixing blend the expert never drives alone"):
+        Config(labels="expert")  # path2d's default: blend, no gate
+    for alone in ({"gate_threshold": 0.3}, {"rollin_steps": 5}, {"mixing": "switch"}, {"beta_base": 1.0}):
+        assert Config(labels="expert", **alone).labels == "expert"
+    assert "labels" in Config(beta_base=1.0).ineffective_settings()  # behaviour cloning: every step is the expert's
+
+
+def test_an_iteration_that_labels_nothing_stores_an_empty_shard_and_the_run_goes_on(tmp_path):
+    cfg = tiny_config(tmp_path, labels="expert", gate_threshold=2.0)  # iteration 1 (beta 1) only
+    rows = run_dagger(TASK, cfg)
+    assert [r["samples_added"] for r in rows] == [40, 0] and rows[1]["env_steps"] == PLAY_LIMIT * 40
+    assert rows[1]["dataset_samples"] == 40 and rows[1]["expert_labels"] == 0
+    empty = load_shard(tmp_path / "data" / "iter_002.pkl", "path2d", (1, 32, 32), 2)
+    assert empty["images"].shape == (0, 1, 32, 32) and empty["actions"].shape == (0, 2)
+    assert json.loads((tmp_path / "models" / "run.json").read_text())["completed_iterations"] == 2
 
 
 @pytest.mark.parametrize(

@@ -98,8 +98,10 @@ def test_a_run_killed_while_it_validates_in_env_processes_resumes_to_the_uninter
         ("--precision", "bf16"),
         # The gate's takeovers and the roll-in's lengths must restart with the iteration's streams.
         ("--gate-threshold", "0.3", "--gate-hold", "3", "--rollin-steps", "8", "--no-rollin-labels"),
+        # Only the takeovers labelled: each iteration plays on for them, up to its play limit.
+        ("--gate-threshold", "0.3", "--gate-hold", "3", "--labels", "expert"),
     ],
-    ids=["bf16", "gated-rollin"],
+    ids=["bf16", "gated-rollin", "gated-takeovers-only"],
 )
 def test_a_killed_run_resumes_to_the_uninterrupted_result_in_other_settings(tmp_path, settings):
     uninterrupted, killed = tmp_path / "uninterrupted", tmp_path / "killed"
