@@ -26,6 +26,8 @@ from common.rollout import resolve_device
 from common.settings import DaggerConfig
 from common.task import Task, load_task
 
+EFFORT_KEYS = ("expert_labels", "expert_steps", "takeovers")
+
 
 def compared_settings(task: Task, cfg: Config) -> dict[str, DaggerConfig]:
     """--methods and --compare: each compared run's settings, by its label in the table."""
@@ -109,6 +111,14 @@ class _Plays:
         return keys[0], keys[1]
 
 
+def effort(rows: list[dict[str, Any]]) -> dict[str, int | None]:
+    """The expert's effort over a run's iterations: the steps it labelled, those it drove alone, its takeovers.
+
+    None where a row of a run saved before that count existed lacks it.
+    """
+    return {key: sum(row[key] for row in rows) if all(key in row for row in rows) else None for key in EFFORT_KEYS}
+
+
 def compare_task(task: Task, cfg: Config, runs: dict[str, list[Run]]) -> dict[str, Any]:
     """The numbers of a comparison of one task: its runs, by label, on each test (and on the curves)."""
     tests = {"unpushed": {}} | ({f"pushed {cfg.push:g} m": {"push": cfg.push}} if cfg.push else {})
@@ -136,6 +146,7 @@ def compare_task(task: Task, cfg: Config, runs: dict[str, list[Run]]) -> dict[st
         label: {
             test: [
                 {"seed": run.cfg.seed, "cpu_seconds": sum(row["cpu_seconds"] for row in run.rows)}
+                | effort(run.rows)
                 | scored(task, Path(wanted[m].model), played[m], states[x], device)
                 for run, (m, x) in zip(runs[label], tested[label, test], strict=True)
             ]
@@ -182,18 +193,28 @@ def print_comparison(name: str, cfg: Config, result: dict[str, Any]) -> None:
     print(
         f"\n{name}: {n} test episodes per run (seeds 0-{n - 1}), {cfg.threads_per_run} torch thread(s); expert {expert}"
     )
+    print("the expert's effort per run: the steps it labelled, those it drove alone, its takeovers (means over seeds)")
     print(
-        f"{'training':<30} {'test':<14} {'CPU s':>6} {'successes per seed':<22} {'pooled':>6} {'Wilson 95%':<15} drift"
+        f"{'training':<30} {'test':<14} {'CPU s':>6} {'labels':>7} {'drove':>7} {'takeovers':>9} "
+        f"{'successes per seed':<22} {'pooled':>6} {'Wilson 95%':<15} drift"
     )
     for label, by_test in result["runs"].items():
         for test, per_seed in by_test.items():
             won = [r["successes"] for r in per_seed]
             low, high = wilson_interval(sum(won), n * len(won))
             cpu, own, theirs = (statistics.mean(r[k] for r in per_seed) for k in ("cpu_seconds", *MSE_KEYS))
+            labels, drove, takeovers = (_mean_of(per_seed, key) for key in EFFORT_KEYS)
             print(
-                f"{label:<30} {test:<14} {cpu:>6.1f} {' '.join(f'{w}/{n}' for w in won):<22} "
+                f"{label:<30} {test:<14} {cpu:>6.1f} {labels:>7} {drove:>7} {takeovers:>9} "
+                f"{' '.join(f'{w}/{n}' for w in won):<22} "
                 f"{sum(won) / (n * len(won)):>6.3f} [{low:.3f}, {high:.3f}] {own:.4f} own / {theirs:.4f} expert's"
             )
+
+
+def _mean_of(per_seed: list[dict[str, Any]], key: str) -> str:
+    """The mean of a count over the seeds, as printed: "-" where a run has none."""
+    values = [r[key] for r in per_seed]
+    return "-" if None in values else f"{statistics.mean(values):.0f}"
 
 
 def draw_compared_curves(

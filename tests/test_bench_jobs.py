@@ -179,10 +179,13 @@ def test_a_comparison_trains_each_method_with_and_without_the_flags_and_prints_c
     rows = [line.split() for line in printed.splitlines() if line.startswith("bc ") and "own" in line]
     assert [row[:2] for row in rows] == [["bc", "unpushed"], ["bc", "--batch-size"]]
     assert all(row.count("own") == 1 and any(w.endswith("/6") for w in row) for row in rows)
+    assert [row[row.index("unpushed") + 2 :][:3] for row in rows] == [["60", "60", "0"]] * 2  # labels, drove, takeovers
     compared = json.loads(numbers_file.read_text())["path2d"]
     assert list(compared["runs"]) == ["bc", "bc --batch-size 8"] and compared["expert"]["bc"] == {"unpushed": 6}
     (seed0,) = compared["runs"]["bc"]["unpushed"]
     assert seed0["cpu_seconds"] > 0 and seed0["mse_own_states"] > 0 and seed0["mse_expert_states"] > 0
+    # Behaviour cloning: the expert labels every step and drives each one alone, with no takeover.
+    assert seed0["expert_labels"] == seed0["expert_steps"] == 60 and seed0["takeovers"] == 0
     assert [r["expert_labels"] for r in compared["curves"]["bc"]] == [30, 60] and curves.stat().st_size > 0
     folders = sorted(p.name for p in (tmp_path / "path2d").iterdir() if p.name != "expert_states")
     assert len(folders) == 2 and not (tmp_path / "quick" / "results.json").exists()  # it writes no results
