@@ -179,12 +179,28 @@ def test_a_minari_users_dataset_is_iteration_1_of_a_run(tmp_path, monkeypatch):
     assert identifying_settings(by_path)["demos"] == identifying_settings(cfg)["demos"], "content, not place"
 
 
-def test_the_datacollector_path_needs_jax():
+def test_a_dataset_recorded_with_minaris_datacollector_is_iteration_1_of_a_run(tmp_path, monkeypatch):
     pytest.importorskip("jax", reason="minari.DataCollector records steps with jax (minari[create]), not installed")
+    from path2d.task import make_expert
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     env = minari.DataCollector(gym.make("Path2D-v0", image_size=32))
-    env.reset(seed=0)
-    env.step(env.action_space.sample())
+    expert = make_expert(env.unwrapped)
+    for seed in (0, 1):
+        obs, info = env.reset(seed=seed)
+        for _ in range(25):  # cut short: a truncated episode, as a user's recording may end
+            obs, _, terminated, truncated, info = env.step(expert(info))
+            if terminated or truncated:
+                break
+    dataset = env.create_dataset("user/collected-v0", algorithm_name="APF expert")
     env.close()
+    images = np.concatenate([e.observations[:-1] for e in dataset.iterate_episodes()])
+    labels = np.concatenate([e.actions for e in dataset.iterate_episodes()])
+    cfg = tiny_config(tmp_path / "run", demos="user/collected-v0", beta_base=1.0, beta_schedule="constant")
+    run_dagger(TASK, cfg)
+    first = shards_of(cfg)[0]
+    assert len(images) > 25 and np.array_equal(first["images"], images)
+    np.testing.assert_array_equal(first["actions"], labels)
 
 
 def test_a_foreign_truncated_or_missing_dataset_is_refused_in_one_line_with_nothing_written(tmp_path, monkeypatch):
