@@ -203,6 +203,7 @@ class DaggerRun:
                 precision=cfg.precision,
                 lr_at=cosine_lr(cfg.lr, steps, cfg.lr_warmup) if cfg.lr_schedule == "cosine" else None,
                 channels_last=cfg.channels_last,
+                takeover_share=cfg.takeover_share,
             )
         return fit | {"threads": threads}
 

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from common.fileio import atomic_write_bytes
+from common.story import takeover_samples
 
 SHARD_FORMAT = "dagger-shard/3"  # /2 had no story; it still loads
 READABLE_FORMATS = ("dagger-shard/2", SHARD_FORMAT)
@@ -215,6 +216,7 @@ class AggregatedDataset:
     nbytes: int = 0
     _images: list[np.ndarray] = field(default_factory=list, repr=False)
     _actions: list[np.ndarray] = field(default_factory=list, repr=False)
+    _takeovers: list[np.ndarray] = field(default_factory=list, repr=False)
     _starts: list[int] = field(default_factory=list, repr=False)
     _size: int = field(default=0, repr=False)
 
@@ -236,7 +238,7 @@ class AggregatedDataset:
         path = shard_path(self.data_dir, iteration)
         data = save_shard(path, self.task, iteration, images, actions, self.run_id, story)
         self.nbytes += len(data)
-        self._append(images, actions)
+        self._append(images, actions, story)
         return digest(data)
 
     def load(self, digests: list[str] | None = None) -> None:
@@ -256,7 +258,7 @@ class AggregatedDataset:
                 path, self.task, self.image_shape, self.action_dim, expected=identity, action_bounds=self.action_bounds
             )
             self.nbytes += path.stat().st_size
-            self._append(shard["images"], shard["actions"])
+            self._append(shard["images"], shard["actions"], shard["story"])
 
     def gather(self, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Samples `indices` of D, in that order, as (images uint8, actions float32).
@@ -276,8 +278,13 @@ class AggregatedDataset:
             images[pick], actions[pick] = self._images[c][offset], self._actions[c][offset]
         return images, actions
 
-    def _append(self, images: np.ndarray, actions: np.ndarray) -> None:
+    def takeovers(self) -> np.ndarray:
+        """Which samples of D are the expert's takeovers (story.takeover_samples), as one bool array."""
+        return np.concatenate(self._takeovers) if self._takeovers else np.zeros(0, bool)
+
+    def _append(self, images: np.ndarray, actions: np.ndarray, story: dict[str, Any] | None) -> None:
         self._starts.append(self._size)
         self._images.append(np.asarray(images, np.uint8))
         self._actions.append(np.asarray(actions, np.float32))
+        self._takeovers.append(takeover_samples(story, len(images)))
         self._size += len(images)

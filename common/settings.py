@@ -100,6 +100,11 @@ class CollectionSettings:
         10.0, "--expert human or scripted: steps per second of the window, a pace a person can follow (0: unpaced)"
     )
 
+    def expert_takes_turns(self) -> bool:
+        """Whether the privileged expert drives some steps alone while the student drives others: a gate, a
+        roll-in or the switch coin lets it."""
+        return bool(self.gate_threshold or self.rollin_steps or self.mixing == "switch")
+
     def check_collection(self) -> None:
         """Raise ValueError naming the flag of a setting out of range, or of schemes that exclude each other."""
         check_range(self, 0, 1, "explore_noise")
@@ -159,6 +164,11 @@ class DaggerConfig(CollectionSettings):
         "docs/studies/run_cost.md (bf16 always trains so)",
     )
     augment_shift: int = arg(0, "translate each training image by up to this many pixels (0: off)")
+    takeover_share: float = arg(
+        0.0,
+        "draw this share of each minibatch from the expert's takeovers, the steps it drove alone among the "
+        "student's, and the rest from the other samples (0: uniformly, as DAgger; 0.5: IWR's weighting)",
+    )
     val_episodes: int = arg(50, "validation episodes scored after each validated iteration")
     val_every: int = arg(
         1,
@@ -192,7 +202,7 @@ class DaggerConfig(CollectionSettings):
                 f"--expert {self.expert}: a person drives alone or not at all; use --beta-schedule constant with "
                 "--beta-base 0 (the student drives and the person takes over) or 1 (the person demonstrates)"
             )
-        alone = self.gate_threshold or self.rollin_steps or self.mixing == "switch" or self.beta_base == 1
+        alone = self.expert_takes_turns() or self.beta_base == 1
         if self.labels == "expert" and self.expert == "privileged" and not alone:
             raise ValueError(
                 "--labels expert: under --mixing blend the expert never drives alone without a gate "
@@ -204,6 +214,7 @@ class DaggerConfig(CollectionSettings):
         check_range(self, 1, 4096, "batch_size")
         check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
         check_range(self, 0, 8, "augment_shift")
+        check_range(self, 0, 0.95, "takeover_share")
         check_range(self, MIN_IMAGE_SIZE, MAX_IMAGE_SIZE, "image_size")
         check_range(self, 0, SEED_LIMIT - 1, "seed")
         if self.retrain_epochs == 0 and self.train_steps == 0:
@@ -232,13 +243,16 @@ class DaggerConfig(CollectionSettings):
             ineffective["gate_hold"] = "has no effect without a gate (--gate-threshold)"
         if not self.rollin_steps:
             ineffective["rollin_labels"] = "has no effect without a roll-in (--rollin-steps)"
+        if self.expert == "privileged" and not self.expert_takes_turns():
+            ineffective["takeover_share"] = "has no effect where the expert never drives alone beside the student"
         if self.expert != "privileged":
             ineffective["labels"] = f"has no effect with --expert {self.expert}: a person labels only what they drive"
         if self.beta_base == 1:  # beta is 1 at every iteration, under every schedule: the expert always acts
             never = "has no effect when beta is 1 at every iteration (--beta-base 1): the expert always acts"
             # A gate turned off (0) is what behaviour cloning means on a task whose default has one.
             gate = ("gate_threshold", "gate_hold") if self.gate_threshold else ()
-            for name in ("mixing", "labels", *gate, *(("rollin_steps",) if self.rollin_labels else ())):
+            rollin = ("rollin_steps",) if self.rollin_labels else ()
+            for name in ("mixing", "labels", "takeover_share", *gate, *rollin):
                 ineffective.setdefault(name, never)
         return ineffective
 

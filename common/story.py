@@ -162,6 +162,14 @@ class StoryRecorder:
         }
 
 
+def takeover_samples(story: dict[str, Any] | None, n: int) -> np.ndarray:
+    """Which of a shard's `n` samples are the expert's takeovers: steps it (or a person) drove alone in
+    an iteration where the student drove too (beta < 1). Demonstrations and stories unknown have none."""
+    if story is None or story["beta"] >= 1.0:
+        return np.zeros(n, bool)
+    return np.isin(story["columns"]["actor"], [ACTORS.index("expert"), ACTORS.index("person")])
+
+
 def counts(story: dict[str, Any]) -> dict[str, Any]:
     """What an iteration's metrics count, from its story: the expert's share of the env steps, the steps
     played, the takeovers, the stored samples per expert phase, and the expert's effort: its labels

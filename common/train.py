@@ -75,6 +75,23 @@ def _check_precision(precision: str) -> None:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
 
 
+def minibatch_groups(
+    train_idx: np.ndarray, takeovers: np.ndarray, batch_size: int, takeover_share: float
+) -> list[tuple[np.ndarray, int]]:
+    """Where each minibatch draws its samples: groups of indices of D, and how many from each.
+
+    Uniformly from the training split; or, with a `takeover_share` > 0 (IWR's weighting, Mandlekar
+    et al. 2020, at 0.5), that share from the expert's takeovers among them and the rest from the
+    others, while both groups hold samples.
+    """
+    size = min(batch_size, len(train_idx))
+    chosen = takeovers[train_idx]
+    if takeover_share == 0 or chosen.all() or not chosen.any():
+        return [(train_idx, size)]
+    k = min(max(1, round(takeover_share * size)), size - 1)
+    return [(train_idx[chosen], k), (train_idx[~chosen], size - k)]
+
+
 def _split(n: int) -> tuple[np.ndarray, np.ndarray]:
     """The indices of D's first n samples that train, and of those held out (validation_mask)."""
     held_out = validation_mask(n)
@@ -133,11 +150,12 @@ def _set_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:
 
 
 def _minibatch(
-    dataset: AggregatedDataset, train_idx: np.ndarray, batch_size: int, shift: int, generator: torch.Generator
+    dataset: AggregatedDataset, groups: list[tuple[np.ndarray, int]], shift: int, generator: torch.Generator
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """A random minibatch of the samples `train_idx` of D: its images, shifted by up to `shift` pixels, and labels."""
-    pick = torch.randint(len(train_idx), (min(batch_size, len(train_idx)),), generator=generator)
-    images, actions = dataset.gather(train_idx[pick.numpy()])
+    """A random minibatch of D: from each group of sample indices, its count of samples; the images shifted by up
+    to `shift` pixels, and the labels."""
+    picks = [indices[torch.randint(len(indices), (k,), generator=generator).numpy()] for indices, k in groups]
+    images, actions = dataset.gather(np.concatenate(picks) if len(picks) > 1 else picks[0])
     x = torch.from_numpy(images)
     return (random_shift(x, shift, generator) if shift > 0 else x), torch.from_numpy(actions)
 
@@ -156,35 +174,35 @@ def train_policy(
     precision: str = "fp32",
     lr_at: Callable[[int], float] | None = None,
     channels_last: bool = False,
+    takeover_share: float = 0.0,
 ) -> dict[str, float]:
     """Take `steps` Adam steps on random minibatches of D's training split.
 
     Args:
-        model: the policy, trained in place.
-        optimizer: its optimizer (kept across iterations for a warm start).
+        model, optimizer: the policy, trained in place, and its optimizer (kept across iterations: a warm start).
         dataset: D: uint8 images and the expert's float32 labels.
-        steps: number of gradient steps.
-        batch_size: minibatch size.
-        generator: source of the minibatch indices (seeded, for reproducible runs).
-        device: where to train.
+        steps, batch_size: how many gradient steps, on minibatches of how many samples.
+        generator, device: the source of the minibatch indices (seeded, for reproducible runs); where to train.
         progress: show a progress bar (on a terminal only).
         shift: if > 0, each training image is translated by up to this many pixels (random_shift).
         precision: "fp32" or "bf16" (PRECISIONS); a bf16 policy comes from `trainable`.
         lr_at: the learning rate of each step (1 to `steps`), e.g. cosine_lr; None: the optimizer's own.
         channels_last: feed the minibatches channels-last, as a policy made `trainable` with it expects.
+        takeover_share: the share of each minibatch drawn from the expert's takeovers (minibatch_groups).
 
     Returns:
         {"train_loss": mean loss of the last quarter of steps, "val_loss": MSE on D's held-out split,
         "steps": the steps taken}.
     """
     train_idx, val_idx = _split(len(dataset))
+    groups = minibatch_groups(train_idx, dataset.takeovers(), batch_size, takeover_share)
     _check_precision(precision)
     bf16, running, peak = precision == "bf16", [], optimizer.param_groups[0]["lr"]
     model.train()
     for step in progress_bar(range(1, steps + 1), desc="train", leave=False, enabled=progress):
         if lr_at is not None:
             _set_lr(optimizer, lr_at(step))
-        x, y = _minibatch(dataset, train_idx, batch_size, shift, generator)
+        x, y = _minibatch(dataset, groups, shift, generator)
         running.append(adam_step(model, optimizer, x, y, device, bf16, channels_last))
         if not math.isfinite(running[-1]):
             raise FloatingPointError(f"the training loss became {running[-1]} at step {len(running)}; stopped")

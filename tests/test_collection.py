@@ -15,7 +15,7 @@ from common.dataset import load_shard
 from common.gates import DistanceGate, ExpertStepsOnly, NoGate, RollIn, Turn, action_distance, make_gate
 from common.identity import differing_setting
 from common.run_files import RunFiles
-from common.story import ACTORS
+from common.story import ACTORS, takeover_samples
 from path2d.dagger_path2d import Config
 from path2d.env import Path2DEnv
 from path2d.task import TASK
@@ -240,3 +240,16 @@ def test_a_run_saved_before_its_setting_became_the_default_resumes_as_that_run(t
     assert manifest["completed_iterations"] == 2 and manifest["run_id"] == RunFiles("path2d", first).run_id
     a, b = (torch.load(tmp_path / r / "models" / "model_2.pth", weights_only=True)["state_dict"] for r in "ab")
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_gated_run_weighted_toward_its_takeovers_trains_on_the_same_data_to_other_weights(tmp_path):
+    # The untrained student drives, and the expert takes over now and then.
+    student_drives = {"beta_schedule": "constant", "beta_base": 0.0, "gate_threshold": 0.9, "iterations": 1}
+    runs = {share: tiny_config(tmp_path / str(share), **student_drives, takeover_share=share) for share in (0.0, 0.5)}
+    for cfg in runs.values():
+        run_dagger(TASK, cfg)
+    shards = [load_shard(tmp_path / str(share) / "data" / "iter_001.pkl", "path2d", (1, 32, 32), 2) for share in runs]
+    np.testing.assert_array_equal(shards[0]["images"], shards[1]["images"])  # collected alike before it trains
+    assert 0 < takeover_samples(shards[0]["story"], 40).sum() < 40
+    plain, weighted = (torch.load(tmp_path / str(s) / "models" / "model_1.pth", weights_only=True) for s in runs)
+    assert not all(torch.equal(plain["state_dict"][k], weighted["state_dict"][k]) for k in plain["state_dict"])

@@ -4,7 +4,8 @@ import torch
 
 from common.dataset import AggregatedDataset
 from common.model import ImagePolicy
-from common.train import cosine_lr, random_shift, train_policy, trainable
+from common.story import ACTORS
+from common.train import _minibatch, cosine_lr, minibatch_groups, random_shift, train_policy, trainable
 
 
 def test_random_shift_translates_each_image_by_at_most_pad_pixels_with_edges_repeated():
@@ -108,3 +109,47 @@ def test_an_lr_schedule_sets_every_steps_lr_and_leaves_the_optimizer_at_its_peak
     assert [step for step, _ in seen] == [1, 2, 3, 4, 5]
     assert [lr for _, lr in seen[1:]] == pytest.approx([1e-4, 2e-4, 3e-4, 4e-4])  # the lr each step ran at
     assert optimizer.param_groups[0]["lr"] == 1e-3
+
+
+def _story(actors, beta):
+    """The parts of a shard's story that say who drove each sample (common/story.py)."""
+    return {"beta": beta, "columns": {"actor": np.array([ACTORS.index(a) for a in actors], np.uint8)}}
+
+
+def test_the_expert_s_takeovers_are_its_steps_alone_beside_the_student_and_weighting_draws_their_share(tmp_path):
+    dataset = AggregatedDataset(tmp_path, "path2d", (1, 4, 4), 2)
+    index_images = np.arange(40, dtype=np.uint8).reshape(40, 1, 1, 1).repeat(4, 2).repeat(4, 3)  # pixel = index
+    # Iteration 1 at beta 1: every step the expert's, none a takeover. Iteration 2: it takes over at 4 of 20.
+    first, second = np.zeros(20, bool), np.isin(np.arange(20), [3, 4, 11, 17])
+    dataset._append(index_images[:20], np.zeros((20, 2), np.float32), _story(["expert"] * 20, 1.0))
+    actors = ["expert" if t else "student" for t in second]
+    dataset._append(index_images[20:], np.zeros((20, 2), np.float32), _story(actors, 0.3))
+    np.testing.assert_array_equal(dataset.takeovers(), np.concatenate([first, second]))
+
+    train_idx = np.arange(1, 40)
+    assert minibatch_groups(train_idx, dataset.takeovers(), 8, 0.0) == [(train_idx, 8)]  # uniform: DAgger's
+    (takeovers, k), (others, rest) = minibatch_groups(train_idx, dataset.takeovers(), 8, 0.5)
+    np.testing.assert_array_equal(takeovers, [23, 24, 31, 37])
+    assert (k, rest) == (4, 4) and len(others) == 35
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(20):
+        images, _ = _minibatch(dataset, [(takeovers, k), (others, rest)], 0, generator)
+        drawn = images[:, 0, 0, 0].tolist()
+        assert set(drawn[:4]) <= {23, 24, 31, 37} and not set(drawn[4:]) & {0, 23, 24, 31, 37}
+    # With no takeover in D, or nothing else, the weighting draws uniformly.
+    assert minibatch_groups(train_idx, np.zeros(40, bool), 8, 0.5) == [(train_idx, 8)]
+    assert minibatch_groups(train_idx, np.ones(40, bool), 8, 0.5) == [(train_idx, 8)]
+
+
+def test_uniform_minibatches_draw_exactly_as_before_the_weighting_existed(tmp_path):
+    dataset = AggregatedDataset(tmp_path, "path2d", (1, 4, 4), 2)
+    dataset.aggregate(
+        1, np.arange(30, dtype=np.uint8).reshape(30, 1, 1, 1).repeat(4, 2).repeat(4, 3), np.zeros((30, 2))
+    )
+    train_idx = np.arange(2, 30)
+    ours, before = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    groups = minibatch_groups(train_idx, dataset.takeovers(), 16, 0.0)
+    for _ in range(5):
+        images, _ = _minibatch(dataset, groups, 0, ours)
+        pick = torch.randint(len(train_idx), (16,), generator=before)  # the draw of every run before
+        np.testing.assert_array_equal(images.numpy(), dataset.gather(train_idx[pick.numpy()])[0])
