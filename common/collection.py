@@ -8,6 +8,7 @@ labelled, is the gate's to say (common/gates.py).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -16,13 +17,15 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
+from torch import nn
 from tqdm import tqdm
 
 from common.dataset import DatasetError, load_shard
-from common.gates import Gate, NoGate, StopCollection, make_gate
+from common.gates import Gate, NoGate, RobotGate, StopCollection, make_gate
 from common.human import PersonGate, ScriptedPerson, TeachingWindow, open_window
 from common.minari_io import demonstrations_of, read_dataset
-from common.rollout import Actor
+from common.rollout import Actor, policy_actor
 from common.settings import MIN_FIRST_SAMPLES, DaggerConfig, TaskKwargs
 from common.story import StoryRecorder, counts
 from common.task import Expert, Task
@@ -48,6 +51,7 @@ class Collected:
         stopped: the gate ended the collection before its labels were all stored (StopCollection).
         story: each sample's story (common/story.py); None for demonstrations without one.
         demonstrated: the samples are demonstrations (--demos), not played in this run.
+        requests: the times the robot asked for help (--ask-rate).
     """
 
     images: np.ndarray
@@ -55,6 +59,7 @@ class Collected:
     stopped: bool
     story: dict[str, Any] | None
     demonstrated: bool = False
+    requests: int = 0
 
     @functools.cached_property
     def counted(self) -> dict[str, Any]:
@@ -197,6 +202,7 @@ class Teacher:
         cfg: the run's settings (mixing, steps per iteration, noise).
         demos: iteration 1's data, when given as demonstrations (--demos).
         window: the person's window, if a person teaches.
+        robot: the robot's gate, which asks for help where the student's heads disagree (--ask-rate).
     """
 
     env: gym.Env
@@ -205,16 +211,22 @@ class Teacher:
     cfg: DaggerConfig
     demos: Collected | None = None
     window: TeachingWindow | None = None
+    robot: RobotGate | None = None
 
-    def collect(self, iteration: int, act: Actor, beta: float, rng: np.random.Generator) -> Collected:
-        """Iteration `iteration`'s labelled steps: the student `act` and the expert mixed with weight `beta`."""
+    def collect(
+        self, iteration: int, policy: nn.Module, device: torch.device, beta: float, rng: np.random.Generator
+    ) -> Collected:
+        """Iteration `iteration`'s labelled steps: the student `policy` and the expert mixed with weight `beta`."""
         if iteration == 1 and self.demos is not None:
             return self.demos
         if self.window is not None:
             self.window.begin(iteration)
+        if self.robot is not None:
+            self.robot.start()
+        act = policy_actor(policy, device, self.robot.observe if self.robot is not None else None)
         cfg = self.cfg
         limited = cfg.labels == "expert" and iteration > 1
-        return collect(
+        collected = collect(
             self.env,
             self.expert,
             act,
@@ -227,6 +239,7 @@ class Teacher:
             expert_name="expert" if self.window is None else "person",
             play_limit=PLAY_LIMIT * cfg.steps_per_iter if limited else math.inf,
         )
+        return dataclasses.replace(collected, requests=self.robot.requests) if self.robot is not None else collected
 
 
 def open_teacher(task: Task, cfg: DaggerConfig, kwargs: TaskKwargs, env: gym.Env, run: contextlib.ExitStack) -> Teacher:
@@ -236,8 +249,9 @@ def open_teacher(task: Task, cfg: DaggerConfig, kwargs: TaskKwargs, env: gym.Env
     """
     demos = demonstrations(cfg.demos, task, env) if cfg.demos else None
     if cfg.expert == "privileged":
-        expert = task.make_expert(env, **kwargs.expert)
-        return Teacher(env, expert, make_gate(cfg, env.action_space.high), cfg, demos)
+        expert, bound = task.make_expert(env, **kwargs.expert), env.action_space.high
+        robot = RobotGate(cfg.ask_rate, cfg.gate_hold, bound) if cfg.ask_rate else None
+        return Teacher(env, expert, make_gate(cfg, bound, robot), cfg, demos, robot=robot)
     if task.teaching is None:
         raise ValueError(f"--expert {cfg.expert}: the task {task.name} declares no keys to teach it with")
     window = open_window(task.make_env, kwargs.env, task.teaching, cfg.fps, headless=cfg.expert == "scripted")

@@ -41,7 +41,7 @@ from common.process import (
     training_threads,
     tune_thread,
 )
-from common.rollout import policy_actor, resolve_device
+from common.rollout import resolve_device
 from common.run_files import BEST_FILE, LEARNING_CURVE_FILE, RunFiles, RunLockedError
 from common.settings import DaggerConfig
 from common.task import Task
@@ -175,7 +175,7 @@ class DaggerRun:
         """Collect the iteration's labelled steps with the student and the expert mixed by `beta`; add them to D."""
         self.seconds, self.cpu_start = {}, time.process_time()
         with _phase(iteration, "collect", self.seconds), acting_threads():
-            collected = self.teacher.collect(iteration, policy_actor(self.policy, self.device), beta, rng)
+            collected = self.teacher.collect(iteration, self.policy, self.device, beta, rng)
             self.stopped = collected.stopped
             if len(collected.images) or not collected.stopped:  # a shard per iteration, empty ones too
                 self.shard_digest = self.dataset.aggregate(
@@ -289,6 +289,7 @@ def _row(
         "samples_added": len(collected.images),
         "env_steps": collected.env_steps,
         "takeovers": collected.takeovers,
+        "help_requests": collected.requests,
         "expert_labels": len(collected.images),  # the expert's effort: what it labelled and what it drove
         "expert_steps": collected.counted["expert_steps"],
         **{f"samples_{phase}": n for phase, n in sorted(collected.counted["phases"].items())},

@@ -13,6 +13,10 @@ Two schemes from the literature keep the student's states but still reach every 
   (drawn from the episode's seed), then the mixture drives, so the student's states start from
   anywhere along the expert's path, as in the roll-in of SEARN-style and AggreVaTe-style learners.
 
+And one in which the robot asks for help, so that the expert need not watch: ThriftyDAgger's
+novelty (Hoque et al. 2021), where the policy's heads disagree more than on all but a target
+share of the states seen so far, with LazyDAgger's hysteresis in handing back (RobotGate).
+
 A `Gate` is the one seam: per episode `reset(seed)`, per step `gate(proposed, expert_action)`
 returns a `Turn` saying whether the expert acts instead of the proposed action and whether the
 step is labelled. A person at the keys is another gate of the same shape.
@@ -24,6 +28,7 @@ follows by nature), so that the oracle's effort is counted as a person's would b
 
 from __future__ import annotations
 
+import bisect
 from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
@@ -156,10 +161,75 @@ class ExpertStepsOnly:
         return turn._replace(labelled=turn.labelled and expert_drives(turn.expert_acts, proposed, expert_action))
 
 
-def make_gate(settings: CollectionSettings, bound: np.ndarray) -> Gate:
-    """The gate `settings` describe, for an action space with upper bound `bound`."""
+class RequestRate:
+    """Whether a state's score is among the highest `rate` share of the scores seen so far, itself included.
+
+    For scores drawn alike from state to state, it says yes at close to `rate` of them; to scores all
+    alike, never.
+    """
+
+    def __init__(self, rate: float) -> None:
+        self.rate, self.seen = rate, []  # sorted
+
+    def __call__(self, score: float) -> bool:
+        bisect.insort(self.seen, score)
+        at_least = len(self.seen) - bisect.bisect_left(self.seen, score)  # itself and any as high: ties never ask
+        return at_least <= self.rate * len(self.seen)
+
+
+class RobotGate:
+    """The robot asks for help where the policy's heads disagree (ThriftyDAgger's novelty); the expert
+    takes over, and hands back once the student's action has agreed with its own for `hold` steps in a row.
+
+    The threshold is a running one: a state is novel when its novelty is among the highest `rate`
+    share of those of the states seen so far in this collection (RequestRate), so that requests
+    come at about that rate whatever the novelty's scale, which changes as the policy learns.
+    Agreement is `action_distance` within `agree`; needing it `hold` times in a row, the expert
+    does not hand back on one lucky step (LazyDAgger's hysteresis, Hoque et al. 2021).
+
+    Args:
+        rate: the share of states at which it asks, in (0, 1).
+        hold: agreeing steps in a row before it hands back.
+        bound: the action space's upper bound per component.
+        agree: the action distance within which the student agrees with the expert.
+    """
+
+    def __init__(self, rate: float, hold: int, bound: np.ndarray, agree: float = 0.1) -> None:
+        self.rate, self.hold, self.bound, self.agree = rate, hold, np.asarray(bound, dtype=np.float64), agree
+        self.novel, self.novelty, self.driving, self.agreeing, self.requests = RequestRate(rate), None, False, 0, 0
+
+    def start(self) -> None:
+        """Begin a collection: no state seen, none asked about."""
+        self.novel, self.novelty, self.requests = RequestRate(self.rate), None, 0
+
+    def observe(self, novelty: float) -> None:
+        """The student's novelty at the state of the next step (from its actor)."""
+        self.novelty = novelty
+
+    def reset(self, seed: int) -> None:
+        self.driving, self.agreeing = False, 0
+
+    def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
+        novelty, self.novelty = self.novelty, None  # none where the student did not act (beta 1, a switch coin)
+        novel = novelty is not None and self.novel(novelty)
+        if self.driving:
+            agrees = action_distance(proposed, expert_action, self.bound) <= self.agree
+            self.agreeing = self.agreeing + 1 if agrees else 0
+            self.driving = self.agreeing < self.hold
+            return Turn(expert_acts=True, labelled=True)
+        if novel:
+            self.driving, self.agreeing, self.requests = True, 0, self.requests + 1
+            return Turn(expert_acts=True, labelled=True, takes_over=True)
+        return Turn(expert_acts=False, labelled=True)
+
+
+def make_gate(settings: CollectionSettings, bound: np.ndarray, robot: RobotGate | None = None) -> Gate:
+    """The gate `settings` describe, for an action space with upper bound `bound`; `robot`: the robot's, asking
+    for help in place of the distance gate."""
     gate: Gate = NoGate()
-    if settings.gate_threshold:
+    if robot is not None:
+        gate = robot
+    elif settings.gate_threshold:
         gate = DistanceGate(settings.gate_threshold, settings.gate_hold, bound)
     if settings.rollin_steps:
         gate = RollIn(gate, settings.rollin_steps, settings.rollin_labels)

@@ -22,6 +22,9 @@ class ImagePolicy(nn.Module):
         batch_norm: normalise each convolution's output over the batch. At the report's lr of
             1e-4 the plain network fitted franka_pick's labels too slowly to place the fingers
             within the grasp tolerance; with batch norm it fits them within a few iterations.
+        heads: dense heads on the one convolutional trunk, each initialised on its own and trained
+            on the same labels; the policy acts with their mean, and where they disagree the state
+            is novel to it (`novelty`, the robot's gate in common/gates.py).
     """
 
     def __init__(
@@ -33,6 +36,7 @@ class ImagePolicy(nn.Module):
         channels: tuple[int, ...] = (16, 32, 32),
         hidden: int = 128,
         batch_norm: bool = False,
+        heads: int = 1,
     ) -> None:
         super().__init__()
         self.action_scale = float(action_scale)
@@ -50,12 +54,38 @@ class ImagePolicy(nn.Module):
             self.features.eval()  # a probe in train mode would move the batch norm statistics
             flat = self.features(torch.zeros(1, in_channels + 2, image_size, image_size)).shape[1]
             self.features.train()
-        self.head = nn.Sequential(nn.Linear(flat, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, action_dim))
+        self.head = _dense_head(flat, hidden, action_dim)
+        # After the first head, so that a policy of one head is initialised as before heads existed.
+        self.extra_heads = nn.ModuleList(_dense_head(flat, hidden, action_dim) for _ in range(heads - 1))
+
+    @property
+    def heads(self) -> int:
+        return 1 + len(self.extra_heads)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
+        if not self.extra_heads:
+            return self.action_scale * self.head(self._trunk(images))
+        return self.forward_heads(images).mean(dim=0)
+
+    def forward_heads(self, images: torch.Tensor) -> torch.Tensor:
+        """Each head's action: (heads, B, action_dim)."""
+        features = self._trunk(images)
+        return self.action_scale * torch.stack([head(features) for head in (self.head, *self.extra_heads)])
+
+    def _trunk(self, images: torch.Tensor) -> torch.Tensor:
         x = images.float() / 255.0
         x = torch.cat([x, self.coords.expand(x.shape[0], -1, -1, -1)], dim=1)
-        return self.action_scale * self.head(self.features(x))
+        return self.features(x)
+
+
+def _dense_head(flat: int, hidden: int, action_dim: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(flat, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, action_dim))
+
+
+def novelty(heads_actions: torch.Tensor, scale: float) -> torch.Tensor:
+    """How far a policy's heads disagree at each state: the variance of their actions (heads, B, A) across
+    heads, in units of `scale` squared, averaged over the action's components (ThriftyDAgger's novelty). (B,)"""
+    return (heads_actions / scale).var(dim=0).mean(dim=-1)
 
 
 class FieldPolicy(nn.Module):

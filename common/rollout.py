@@ -10,6 +10,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from common.model import novelty
 from common.settings import check_device
 from common.task import Episode, Expert, Task
 
@@ -35,13 +36,23 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def policy_actor(policy: nn.Module, device: torch.device) -> Actor:
-    """Wrap a policy so it acts from the image alone."""
+def policy_actor(policy: nn.Module, device: torch.device, novelty_to: Callable[[float], None] | None = None) -> Actor:
+    """Wrap a policy so it acts from the image alone.
+
+    Args:
+        novelty_to: told the novelty of each state it acts in (common.model.novelty, in units of the
+            policy's action scale), for a policy of several heads; it acts with their mean, as on its own.
+    """
+    scale = float(getattr(policy, "action_scale", 1.0))
 
     def act(obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         with torch.no_grad():
             x = torch.from_numpy(np.ascontiguousarray(obs)).unsqueeze(0).to(device)
-            return policy(x)[0].cpu().numpy()
+            if novelty_to is None:
+                return policy(x)[0].cpu().numpy()
+            heads = policy.forward_heads(x)
+            novelty_to(float(novelty(heads, scale)[0]))
+            return heads.mean(dim=0)[0].cpu().numpy()
 
     policy.eval()
     return act

@@ -76,6 +76,13 @@ class CollectionSettings:
         0, "expert roll-in: the expert drives each collection episode's first 0..N steps, N drawn per episode (0: off)"
     )
     rollin_labels: bool = arg(True, "expert roll-in: label the roll-in's steps too")
+    ask_rate: float = arg(
+        0.0,
+        "the robot asks for help: the expert takes over where the CNN's heads (--policy-heads, 2 or more) disagree "
+        "more than on all but this share of the states seen so far in the collection, and hands back once the "
+        "student's action has agreed with its own for --gate-hold steps in a row; in place of the task's default "
+        "gate (0: off; see common/gates.py)",
+    )
     labels: str = arg(
         "all",
         "which played steps are labelled: all (DAgger's), or expert: only those the expert drives alone, as a "
@@ -101,9 +108,9 @@ class CollectionSettings:
     )
 
     def expert_takes_turns(self) -> bool:
-        """Whether the privileged expert drives some steps alone while the student drives others: a gate, a
-        roll-in or the switch coin lets it."""
-        return bool(self.gate_threshold or self.rollin_steps or self.mixing == "switch")
+        """Whether the privileged expert drives some steps alone while the student drives others: a gate, the
+        robot's requests, a roll-in or the switch coin lets it."""
+        return bool(self.gate_threshold or self.ask_rate or self.rollin_steps or self.mixing == "switch")
 
     def check_collection(self) -> None:
         """Raise ValueError naming the flag of a setting out of range, or of schemes that exclude each other."""
@@ -111,6 +118,7 @@ class CollectionSettings:
         check_range(self, 0, 2, "gate_threshold")
         check_range(self, 1, 10_000, "gate_hold")
         check_range(self, 0, 10_000, "rollin_steps")
+        check_range(self, 0, 0.9, "ask_rate")
         check_range(self, 0, 1000, "fps")
         if self.demos and not (Path(self.demos).exists() or MINARI_ID.fullmatch(self.demos)):
             raise ValueError(f"--demos: {self.demos} is no file, no folder and no Minari dataset id")
@@ -119,6 +127,10 @@ class CollectionSettings:
         gated = any(getattr(self, name) != fields[name].default for name in ("gate_threshold", "rollin_steps"))
         if self.expert != "privileged" and gated:
             raise ValueError(f"--expert {self.expert} is its own gate: it excludes --gate-threshold and --rollin-steps")
+        if self.ask_rate and self.expert != "privileged":
+            raise ValueError(f"--expert {self.expert} is its own gate: it excludes --ask-rate")
+        if self.ask_rate and self.gate_threshold != fields["gate_threshold"].default:
+            raise ValueError("--ask-rate is the robot's gate: it excludes --gate-threshold")
 
 
 @dataclass
@@ -152,6 +164,9 @@ class DaggerConfig(CollectionSettings):
     train_steps: int = arg(600, "gradient steps per iteration, warm-starting from the previous policy")
     retrain_epochs: int = arg(0, "if > 0: retrain from scratch, this many epochs per iteration (the report's way)")
     batch_size: int = arg(64, "minibatch size")
+    policy_heads: int = arg(
+        1, "dense heads of the CNN on its one trunk, trained alike; it acts with their mean (2 or more: --ask-rate)"
+    )
     precision: str = arg(
         "fp32",
         "fp32, or bf16: training passes in bfloat16 autocast, channels-last, fused Adam (fast where the CPU "
@@ -212,6 +227,9 @@ class DaggerConfig(CollectionSettings):
         check_range(self, MIN_FIRST_SAMPLES, 100_000, "steps_per_iter")
         check_range(self, 0, 64, "num_envs")
         check_range(self, 1, 4096, "batch_size")
+        check_range(self, 1, 16, "policy_heads")
+        if self.ask_rate and self.policy_heads < 2:
+            raise ValueError("--ask-rate asks where the CNN's heads disagree: give --policy-heads 2 or more")
         check_range(self, 0, 10_000_000, "train_steps", "retrain_epochs")
         check_range(self, 0, 8, "augment_shift")
         check_range(self, 0, 0.95, "takeover_share")
@@ -239,8 +257,8 @@ class DaggerConfig(CollectionSettings):
             ineffective["channels_last"] = "has no effect under --precision bf16, which always trains channels-last"
         if self.lr_schedule == "constant":
             ineffective["lr_warmup"] = "has no effect under --lr-schedule constant"
-        if not self.gate_threshold:
-            ineffective["gate_hold"] = "has no effect without a gate (--gate-threshold)"
+        if not (self.gate_threshold or self.ask_rate):
+            ineffective["gate_hold"] = "has no effect without a gate (--gate-threshold or --ask-rate)"
         if not self.rollin_steps:
             ineffective["rollin_labels"] = "has no effect without a roll-in (--rollin-steps)"
         if self.expert == "privileged" and not self.expert_takes_turns():

@@ -112,9 +112,11 @@ def adam_step(
     """One Adam step on the minibatch (x, y), in bfloat16 autocast with `bf16`, the images channels-last with
     `channels_last` or `bf16`; its loss."""
     x = x.to(device, memory_format=torch.channels_last) if bf16 or channels_last else x.to(device)
+    heads = getattr(model, "heads", 1)  # each head fits the labels on its own (common/model.py)
     with torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext():
-        pred = model(x)
-    loss = nn.functional.mse_loss(pred.float(), y.to(device))
+        pred = model.forward_heads(x) if heads > 1 else model(x)
+    target = y.to(device)
+    loss = nn.functional.mse_loss(pred.float(), target.expand_as(pred) if heads > 1 else target)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()

@@ -119,7 +119,8 @@ class Config(DaggerConfig):
             **({"cubes": self.cubes} if self.variant == "stack" else {}),
         }
         views = {"in_channels": VIEWS} if self.variant == "stack" else {}
-        return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size, **views})
+        heads = {"heads": self.policy_heads} if self.policy_heads > 1 else {}
+        return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size, **views, **heads})
 
 
 def main() -> None:

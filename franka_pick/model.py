@@ -1,15 +1,16 @@
-"""The franka_pick policy: a 64x64 grayscale camera image (the stack's: two) in, (dx, dy, dz, gripper) out."""
+"""The franka_pick policy: a 64x64 grayscale camera image (the stack's: three) in, (dx, dy, dz, gripper) out."""
 
 from __future__ import annotations
 
 from common.model import ImagePolicy
 
 
-def build_policy(image_size: int = 64, in_channels: int = 1) -> ImagePolicy:
+def build_policy(image_size: int = 64, in_channels: int = 1, heads: int = 1) -> ImagePolicy:
     """CNN for franka_pick; its actions are panda-gym's end-effector commands in [-1, 1].
 
     Args:
         image_size: side of the observation image.
-        in_channels: images per observation: 1, or the stack variant's 2 views.
+        in_channels: images per observation: 1, or the stack variant's 3 views.
+        heads: dense heads on the trunk (ImagePolicy); 2 or more let the robot ask for help.
     """
-    return ImagePolicy(in_channels=in_channels, image_size=image_size, action_dim=4, action_scale=1.0, batch_norm=True)
+    return ImagePolicy(in_channels, image_size, action_dim=4, action_scale=1.0, batch_norm=True, heads=heads)

@@ -205,8 +205,8 @@ def _other_config(config, name, demos):
 @pytest.mark.parametrize("config", [Path2dConfig, FrankaConfig], ids=["path2d", "franka_pick"])
 def test_a_resume_is_refused_naming_any_setting_that_differs_from_the_saved_run(tmp_path, config):
     # A person's collection is constant beta 0, so that --expert is a valid change too; under switch the
-    # expert drives alone at times, so that --labels expert is one.
-    base = config(beta_schedule="constant", beta_base=0.0, mixing="switch", device="cpu")
+    # expert drives alone at times, so that --labels expert is one; with two heads, so is --ask-rate.
+    base = config(beta_schedule="constant", beta_base=0.0, mixing="switch", policy_heads=2, device="cpu")
     base = dataclasses.replace(base, models_dir=str(tmp_path / "m"), data_dir=str(tmp_path / "d"))
     task = "path2d" if config is Path2dConfig else "franka_pick"
     saved = RunFiles(task, base)

@@ -102,8 +102,10 @@ def test_a_run_killed_while_it_validates_in_env_processes_resumes_to_the_uninter
         ("--gate-threshold", "0.3", "--gate-hold", "3", "--labels", "expert"),
         # Minibatches weighted toward the takeovers, which a resumed run finds again in its shards' stories.
         ("--gate-threshold", "0.3", "--gate-hold", "3", "--takeover-share", "0.5"),
+        # The robot asks for help: its threshold restarts with each collection, its heads are in the checkpoints.
+        ("--ask-rate", "0.2", "--policy-heads", "3", "--labels", "expert"),
     ],
-    ids=["bf16", "gated-rollin", "gated-takeovers-only", "gated-weighted"],
+    ids=["bf16", "gated-rollin", "gated-takeovers-only", "gated-weighted", "robot-asks"],
 )
 def test_a_killed_run_resumes_to_the_uninterrupted_result_in_other_settings(tmp_path, settings):
     uninterrupted, killed = tmp_path / "uninterrupted", tmp_path / "killed"
