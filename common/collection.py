@@ -97,9 +97,8 @@ def collect(
     """Store `steps` labelled steps of pi_i = beta pi* + (1 - beta) pi_hat, restarting episodes as they end.
 
     Args:
-        env, expert: the task's env and expert, which labels every state and acts with weight (blend)
-            or probability (switch) `beta`, beside `act`, the student (not called when beta >= 1).
-        mixing: "blend" or "switch".
+        env, expert: the task's env and expert, which labels every state and acts with weight (`mixing`
+            "blend") or probability ("switch") `beta`, beside `act`, the student (not called when beta >= 1).
         steps, play_limit: how many labelled steps to store, unless `play_limit` env steps come first.
         rng: draws episode seeds, the switch coin and the noise.
         noise: if > 0, the std of Gaussian noise on the executed action, relative to its bound, so that
@@ -112,8 +111,9 @@ def collect(
     obs, info = _reset(env, gate, rng, recorder)
     played = 0
     while len(recorder.images) < steps and played < play_limit:
+        a_hat, w = _student(act, obs, info, beta=beta, mixing=mixing, rng=rng)  # first: a person sees it ask
         a_star = expert(info)
-        action, w = _mixture(a_star, act, obs, info, beta=beta, mixing=mixing, rng=rng)
+        action = _mixed(a_star, a_hat, w, mixing)
         try:
             turn = gate(action, a_star)
         except StopCollection:
@@ -154,23 +154,24 @@ def _collected(env: gym.Env, recorder: StoryRecorder, beta: float, stopped: bool
     )
 
 
-def _mixture(
-    a_star: np.ndarray,
-    act: Actor | None,
-    obs: np.ndarray,
-    info: dict[str, Any],
-    *,
-    beta: float,
-    mixing: str,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, float]:
-    """pi_i's action at a state where the expert would take `a_star`, and the expert's weight in it."""
+def _student(
+    act: Actor | None, obs: np.ndarray, info: dict[str, Any], *, beta: float, mixing: str, rng: np.random.Generator
+) -> tuple[np.ndarray | None, float]:
+    """The student's part in pi_i's action at this state: its action (None where the expert acts alone), and
+    the expert's weight in pi_i's action."""
     if beta >= 1.0:
-        return a_star, 1.0
+        return None, 1.0
     if mixing == "switch":
         w = float(rng.random() < beta)
-        return (a_star if w else act(obs, info)), w
-    return beta * a_star + (1.0 - beta) * act(obs, info), beta
+        return (None if w else act(obs, info)), w
+    return act(obs, info), beta
+
+
+def _mixed(a_star: np.ndarray, a_hat: np.ndarray | None, w: float, mixing: str) -> np.ndarray:
+    """pi_i's action: the expert's `a_star` and the student's `a_hat` mixed by the expert's weight `w`."""
+    if a_hat is None:
+        return a_star
+    return a_hat if mixing == "switch" else w * a_star + (1.0 - w) * a_hat
 
 
 def demonstrations(path: str, task: Task, env: gym.Env) -> Collected:
@@ -258,7 +259,8 @@ def open_teacher(task: Task, cfg: DaggerConfig, kwargs: TaskKwargs, env: gym.Env
     run.callback(window.close)
     if cfg.expert == "scripted":
         window.before_step = ScriptedPerson(task.make_expert(window.env, **kwargs.expert))
-    return Teacher(window, window.label, PersonGate(window), cfg, demos, window)
+    window.robot = RobotGate(cfg.ask_rate, cfg.gate_hold, env.action_space.high) if cfg.ask_rate else None
+    return Teacher(window, window.label, PersonGate(window), cfg, demos, window, window.robot)
 
 
 def note_person_resume(cfg: DaggerConfig, done: int) -> None:

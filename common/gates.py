@@ -196,29 +196,35 @@ class RobotGate:
 
     def __init__(self, rate: float, hold: int, bound: np.ndarray, agree: float = 0.1) -> None:
         self.rate, self.hold, self.bound, self.agree = rate, hold, np.asarray(bound, dtype=np.float64), agree
-        self.novel, self.novelty, self.driving, self.agreeing, self.requests = RequestRate(rate), None, False, 0, 0
+        self.novel, self.asking, self.driving, self.agreeing, self.requests = RequestRate(rate), False, False, 0, 0
 
     def start(self) -> None:
         """Begin a collection: no state seen, none asked about."""
-        self.novel, self.novelty, self.requests = RequestRate(self.rate), None, 0
+        self.novel, self.asking, self.requests = RequestRate(self.rate), False, 0
 
     def observe(self, novelty: float) -> None:
-        """The student's novelty at the state of the next step (from its actor)."""
-        self.novelty = novelty
+        """The student's novelty at the state of the coming step, from its actor, before the expert is asked:
+        whether the robot asks for help there (`asking`), which a person's window shows."""
+        novel = self.novel(novelty)  # every state seen counts towards the threshold, the expert's too
+        self.asking = novel and not self.driving
+        self.requests += self.asking
 
     def reset(self, seed: int) -> None:
         self.driving, self.agreeing = False, 0
 
+    def answered(self, person_drives: bool) -> None:
+        """A person's window played the step (common/human.py): whether they drive it, which no request needs."""
+        self.asking, self.driving = False, person_drives
+
     def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
-        novelty, self.novelty = self.novelty, None  # none where the student did not act (beta 1, a switch coin)
-        novel = novelty is not None and self.novel(novelty)
+        asking, self.asking = self.asking, False  # not where the student did not act (beta 1, a switch coin)
         if self.driving:
             agrees = action_distance(proposed, expert_action, self.bound) <= self.agree
             self.agreeing = self.agreeing + 1 if agrees else 0
             self.driving = self.agreeing < self.hold
             return Turn(expert_acts=True, labelled=True)
-        if novel:
-            self.driving, self.agreeing, self.requests = True, 0, self.requests + 1
+        if asking:
+            self.driving, self.agreeing = True, 0
             return Turn(expert_acts=True, labelled=True, takes_over=True)
         return Turn(expert_acts=False, labelled=True)
 

@@ -26,7 +26,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from common.gates import StopCollection, Turn, action_distance, expert_drives
+from common.gates import RobotGate, StopCollection, Turn, action_distance, expert_drives
 
 WINDOW_SIDE = 512  # pixels of the world view: large enough to drive by
 PANEL_WIDTH = 224  # the policy's image and the status beside it
@@ -117,6 +117,7 @@ class TeachingWindow(gym.Wrapper):
         self.pygame, self.teaching, self.fps = pygame, teaching, fps
         self.controls = Controls()
         self.before_step: Script | None = None
+        self.robot: RobotGate | None = None  # with --ask-rate: the student asks for help, and waits for it
         self.quit = self.paused = False
         self.iteration = self.steps = self.takeovers = self.labels = 0
         self.driver = "student"
@@ -162,7 +163,7 @@ class TeachingWindow(gym.Wrapper):
         if self.before_step is not None:
             self.before_step(self, info)
         self._poll()
-        while self.paused and not self.quit:
+        while (self.paused or self.asked) and not self.quit:  # the student waits for the person's hand
             self._draw()
             self._wait(1 / 30)
             self._poll()
@@ -171,6 +172,11 @@ class TeachingWindow(gym.Wrapper):
         if self.fps:
             self._wait(1 / self.fps)
         return np.asarray(self.teaching.steer(self.controls, info, self.action_space.high), dtype=np.float32)
+
+    @property
+    def asked(self) -> bool:
+        """The robot asks for help at this step, and the person has not taken over yet."""
+        return self.robot is not None and self.robot.asking and not self.controls.taking_over
 
     def _wait(self, seconds: float) -> None:
         """Keep the pace: wait until `seconds` after the last wait ended, answering the window as it goes.
@@ -220,8 +226,9 @@ class TeachingWindow(gym.Wrapper):
             side = PANEL_WIDTH - 32
             self.screen.blit(pg.transform.scale(small, (side, side // len(self.obs))), (WINDOW_SIDE + 16, 16))
         colour = (255, 160, 64) if self.driver == "person" else (160, 220, 160)
+        status = "PAUSED" if self.paused else f"driving: {self.driver}"
         lines = [
-            ("PAUSED" if self.paused else f"driving: {self.driver}", colour),
+            ("ROBOT ASKS FOR HELP", (255, 80, 80)) if self.asked else (status, colour),
             (f"iteration {self.iteration}", None),
             (f"step {self.steps}", None),
             (f"takeovers {self.takeovers}", None),
@@ -256,6 +263,8 @@ class PersonGate:
         controls = self.window.controls
         held = controls.taking_over
         labelled = expert_drives(held, proposed, expert_action)  # the person labels only the steps they drive
+        if self.window.robot is not None:
+            self.window.robot.answered(held)
         turn = Turn(expert_acts=held, labelled=labelled, takes_over=held and not controls.was_taking_over)
         controls.was_taking_over = held
         self.window.takeovers += turn.takes_over
@@ -313,10 +322,16 @@ class ScriptedPerson:
         self.held: set[str] = set()
 
     def __call__(self, window: TeachingWindow, info: dict[str, Any]) -> None:
-        """Post this step's key events into `window`'s queue (TeachingWindow.before_step)."""
+        """Post this step's key events into `window`'s queue (TeachingWindow.before_step).
+
+        Where the robot asks for help (`window.robot`), it takes over when asked, and only then.
+        """
         bound = window.action_space.high
         executed = window.last_action
-        if self.left == 0 and self.wanted is not None and executed is not None:
+        if window.robot is not None:
+            if self.left == 0 and window.robot.asking:
+                self.left = self.hold
+        elif self.left == 0 and self.wanted is not None and executed is not None:
             if action_distance(executed, self.wanted, bound) > self.tolerance or self.idle >= self.patience:
                 self.left, self.idle = self.hold, 0
         self.idle += self.left == 0

@@ -127,8 +127,6 @@ class CollectionSettings:
         gated = any(getattr(self, name) != fields[name].default for name in ("gate_threshold", "rollin_steps"))
         if self.expert != "privileged" and gated:
             raise ValueError(f"--expert {self.expert} is its own gate: it excludes --gate-threshold and --rollin-steps")
-        if self.ask_rate and self.expert != "privileged":
-            raise ValueError(f"--expert {self.expert} is its own gate: it excludes --ask-rate")
         if self.ask_rate and self.gate_threshold != fields["gate_threshold"].default:
             raise ValueError("--ask-rate is the robot's gate: it excludes --gate-threshold")
 

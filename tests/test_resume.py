@@ -104,8 +104,11 @@ def test_a_run_killed_while_it_validates_in_env_processes_resumes_to_the_uninter
         ("--gate-threshold", "0.3", "--gate-hold", "3", "--takeover-share", "0.5"),
         # The robot asks for help: its threshold restarts with each collection, its heads are in the checkpoints.
         ("--ask-rate", "0.2", "--policy-heads", "3", "--labels", "expert"),
+        # A scripted person who answers the robot's requests, in the window's headless driver.
+        ("--expert", "scripted", "--beta-schedule", "constant", "--beta-base", "0", "--fps", "0")
+        + ("--ask-rate", "0.2", "--policy-heads", "3"),
     ],
-    ids=["bf16", "gated-rollin", "gated-takeovers-only", "gated-weighted", "robot-asks"],
+    ids=["bf16", "gated-rollin", "gated-takeovers-only", "gated-weighted", "robot-asks", "person-answers-robot"],
 )
 def test_a_killed_run_resumes_to_the_uninterrupted_result_in_other_settings(tmp_path, settings):
     uninterrupted, killed = tmp_path / "uninterrupted", tmp_path / "killed"

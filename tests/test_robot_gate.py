@@ -7,9 +7,11 @@ from tiny_run import tiny_config
 
 from common.dagger import run_dagger
 from common.gates import RequestRate, RobotGate
+from common.human import TeachingWindow
 from common.model import ImagePolicy, novelty
 from path2d.dagger_path2d import Config
-from path2d.task import TASK
+from path2d.env import Path2DEnv
+from path2d.task import TASK, TEACHING
 
 BOUND = np.array([1.0, 1.0])
 EXPERT = np.array([1.0, 0.0])
@@ -92,3 +94,37 @@ def test_a_run_that_asks_for_help_counts_each_request_as_a_takeover_and_labels_o
     assert all(r["help_requests"] == r["takeovers"] > 0 for r in rows)
     assert all(r["expert_labels"] == r["expert_steps"] == r["samples_added"] for r in rows)
     assert rows[1]["env_steps"] > rows[1]["samples_added"]  # the student drove the rest, unlabelled
+
+
+def test_where_the_robot_asks_a_persons_window_waits_for_the_takeover_and_says_why(monkeypatch):
+    window = TeachingWindow(Path2DEnv(image_size=32, render_mode="rgb_array"), TEACHING, fps=0)
+    window.robot = RobotGate(rate=0.5, hold=3, bound=BOUND)
+    shown, waits = [], []
+    pg = window.pygame
+
+    def wait(seconds):  # the person, who looks up and holds space once the window has waited a little
+        waits.append(seconds)
+        if len(waits) == 3:
+            pg.event.post(pg.event.Event(pg.KEYDOWN, key=pg.K_SPACE))
+
+    def draw():
+        shown.append(window.asked)
+
+    monkeypatch.setattr(window, "_wait", wait)
+    monkeypatch.setattr(window, "_draw", draw)
+    try:
+        _, info = window.reset(seed=0)
+        window.robot.start()
+        window.robot.asking = True  # as RobotGate.observe says where the student's heads disagree
+        window.label(info)
+        assert len(waits) == 3 and shown[:3] == [True] * 3 and shown[-1] is False
+        assert window.driver == "person"
+    finally:
+        window.close()
+
+
+def test_a_scripted_person_answers_each_request_and_labels_only_what_they_drive(tmp_path):
+    person = {"expert": "scripted", "beta_schedule": "constant", "beta_base": 0.0, "fps": 0.0}
+    rows = run_dagger(TASK, tiny_config(tmp_path, **person, ask_rate=0.2, policy_heads=3))
+    assert all(0 < r["help_requests"] <= r["takeovers"] for r in rows)
+    assert all(r["expert_labels"] == r["expert_steps"] == r["samples_added"] for r in rows)
