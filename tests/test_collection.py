@@ -253,3 +253,15 @@ def test_a_gated_run_weighted_toward_its_takeovers_trains_on_the_same_data_to_ot
     assert 0 < takeover_samples(shards[0]["story"], 40).sum() < 40
     plain, weighted = (torch.load(tmp_path / str(s) / "models" / "model_1.pth", weights_only=True) for s in runs)
     assert not all(torch.equal(plain["state_dict"][k], weighted["state_dict"][k]) for k in plain["state_dict"])
+
+
+def test_bench_effort_counts_a_runs_labels_drives_and_takeovers_by_phase_as_its_rows_do(tmp_path, capsys):
+    from bench import effort
+
+    cfg = tiny_config(tmp_path, gate_threshold=0.9, beta_schedule="constant", beta_base=0.0)
+    rows = run_dagger(TASK, cfg)
+    effort.report(effort.Config(data_dir=cfg.data_dir))
+    printed = capsys.readouterr().out.splitlines()
+    total = printed[-1].split()
+    assert total == ["all", "80", str(sum(r["expert_steps"] for r in rows)), str(sum(r["takeovers"] for r in rows))]
+    assert 0 < int(total[3]) < int(total[2]) < 80
