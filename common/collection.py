@@ -51,7 +51,8 @@ class Collected:
         stopped: the gate ended the collection before its labels were all stored (StopCollection).
         story: each sample's story (common/story.py); None for demonstrations without one.
         demonstrated: the samples are demonstrations (--demos), not played in this run.
-        requests: the times the robot asked for help (--ask-rate).
+        requests, risky_requests: the times the robot asked for help (--ask-rate), and of those the times its
+            risk head asked (--risk-head).
     """
 
     images: np.ndarray
@@ -60,6 +61,7 @@ class Collected:
     story: dict[str, Any] | None
     demonstrated: bool = False
     requests: int = 0
+    risky_requests: int = 0
 
     @functools.cached_property
     def counted(self) -> dict[str, Any]:
@@ -240,7 +242,9 @@ class Teacher:
             expert_name="expert" if self.window is None else "person",
             play_limit=PLAY_LIMIT * cfg.steps_per_iter if limited else math.inf,
         )
-        return dataclasses.replace(collected, requests=self.robot.requests) if self.robot is not None else collected
+        if self.robot is None:
+            return collected
+        return dataclasses.replace(collected, requests=self.robot.requests, risky_requests=self.robot.risky_requests)
 
 
 def open_teacher(task: Task, cfg: DaggerConfig, kwargs: TaskKwargs, env: gym.Env, run: contextlib.ExitStack) -> Teacher:
@@ -251,7 +255,7 @@ def open_teacher(task: Task, cfg: DaggerConfig, kwargs: TaskKwargs, env: gym.Env
     demos = demonstrations(cfg.demos, task, env) if cfg.demos else None
     if cfg.expert == "privileged":
         expert, bound = task.make_expert(env, **kwargs.expert), env.action_space.high
-        robot = RobotGate(cfg.ask_rate, cfg.gate_hold, bound) if cfg.ask_rate else None
+        robot = RobotGate(cfg.ask_rate, cfg.gate_hold, bound, risk=cfg.risk_head) if cfg.ask_rate else None
         return Teacher(env, expert, make_gate(cfg, bound, robot), cfg, demos, robot=robot)
     if task.teaching is None:
         raise ValueError(f"--expert {cfg.expert}: the task {task.name} declares no keys to teach it with")
@@ -259,7 +263,8 @@ def open_teacher(task: Task, cfg: DaggerConfig, kwargs: TaskKwargs, env: gym.Env
     run.callback(window.close)
     if cfg.expert == "scripted":
         window.before_step = ScriptedPerson(task.make_expert(window.env, **kwargs.expert))
-    window.robot = RobotGate(cfg.ask_rate, cfg.gate_hold, env.action_space.high) if cfg.ask_rate else None
+    bound = env.action_space.high
+    window.robot = RobotGate(cfg.ask_rate, cfg.gate_hold, bound, risk=cfg.risk_head) if cfg.ask_rate else None
     return Teacher(window, window.label, PersonGate(window), cfg, demos, window, window.robot)
 
 

@@ -290,6 +290,7 @@ def _row(
         "env_steps": collected.env_steps,
         "takeovers": collected.takeovers,
         "help_requests": collected.requests,
+        "help_requests_risky": collected.risky_requests,
         "expert_labels": len(collected.images),  # the expert's effort: what it labelled and what it drove
         "expert_steps": collected.counted["expert_steps"],
         **{f"samples_{phase}": n for phase, n in sorted(collected.counted["phases"].items())},

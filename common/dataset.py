@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from common.fileio import atomic_write_bytes
-from common.story import takeover_samples
+from common.story import failed_episodes, takeover_samples
 
 SHARD_FORMAT = "dagger-shard/3"  # /2 had no story; it still loads
 READABLE_FORMATS = ("dagger-shard/2", SHARD_FORMAT)
@@ -217,6 +217,7 @@ class AggregatedDataset:
     _images: list[np.ndarray] = field(default_factory=list, repr=False)
     _actions: list[np.ndarray] = field(default_factory=list, repr=False)
     _takeovers: list[np.ndarray] = field(default_factory=list, repr=False)
+    _failed: list[np.ndarray] = field(default_factory=list, repr=False)
     _starts: list[int] = field(default_factory=list, repr=False)
     _size: int = field(default=0, repr=False)
 
@@ -282,9 +283,14 @@ class AggregatedDataset:
         """Which samples of D are the expert's takeovers (story.takeover_samples), as one bool array."""
         return np.concatenate(self._takeovers) if self._takeovers else np.zeros(0, bool)
 
+    def failed(self) -> np.ndarray:
+        """Whether each sample of D is of an episode that failed (story.failed_episodes), as one int8 array."""
+        return np.concatenate(self._failed) if self._failed else np.zeros(0, np.int8)
+
     def _append(self, images: np.ndarray, actions: np.ndarray, story: dict[str, Any] | None) -> None:
         self._starts.append(self._size)
         self._images.append(np.asarray(images, np.uint8))
         self._actions.append(np.asarray(actions, np.float32))
         self._takeovers.append(takeover_samples(story, len(images)))
+        self._failed.append(failed_episodes(story, len(images)))
         self._size += len(images)

@@ -187,27 +187,37 @@ class RobotGate:
     Agreement is `action_distance` within `agree`; needing it `hold` times in a row, the expert
     does not hand back on one lucky step (LazyDAgger's hysteresis, Hoque et al. 2021).
 
+    With a risk head, it also asks where the predicted probability that the episode fails from here
+    is among the highest share of those seen so far (ThriftyDAgger's risk), each at half the rate.
+
     Args:
         rate: the share of states at which it asks, in (0, 1).
         hold: agreeing steps in a row before it hands back.
         bound: the action space's upper bound per component.
         agree: the action distance within which the student agrees with the expert.
+        risk: the student has a risk head, whose failure probabilities `observe` is given.
     """
 
-    def __init__(self, rate: float, hold: int, bound: np.ndarray, agree: float = 0.1) -> None:
+    def __init__(self, rate: float, hold: int, bound: np.ndarray, agree: float = 0.1, risk: bool = False) -> None:
         self.rate, self.hold, self.bound, self.agree = rate, hold, np.asarray(bound, dtype=np.float64), agree
-        self.novel, self.asking, self.driving, self.agreeing, self.requests = RequestRate(rate), False, False, 0, 0
+        self.risk, self.driving, self.agreeing = risk, False, 0
+        self.start()
 
     def start(self) -> None:
         """Begin a collection: no state seen, none asked about."""
-        self.novel, self.asking, self.requests = RequestRate(self.rate), False, 0
+        share = self.rate / 2 if self.risk else self.rate  # with a risk head, half the requests are its
+        self.novel, self.risky, self.asking = RequestRate(share), RequestRate(share), False
+        self.requests = self.risky_requests = 0
 
-    def observe(self, novelty: float) -> None:
-        """The student's novelty at the state of the coming step, from its actor, before the expert is asked:
-        whether the robot asks for help there (`asking`), which a person's window shows."""
-        novel = self.novel(novelty)  # every state seen counts towards the threshold, the expert's too
-        self.asking = novel and not self.driving
+    def observe(self, novelty: float, failure: float | None = None) -> None:
+        """The student's novelty at the state of the coming step, and with a risk head its probability of
+        failing from there, from its actor, before the expert is asked: whether the robot asks for help
+        there (`asking`), which a person's window shows."""
+        novel = self.novel(novelty)  # every state seen counts towards the thresholds, the expert's too
+        risky = failure is not None and self.risky(failure)
+        self.asking = (novel or risky) and not self.driving
         self.requests += self.asking
+        self.risky_requests += self.asking and risky
 
     def reset(self, seed: int) -> None:
         self.driving, self.agreeing = False, 0

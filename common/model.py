@@ -25,6 +25,8 @@ class ImagePolicy(nn.Module):
         heads: dense heads on the one convolutional trunk, each initialised on its own and trained
             on the same labels; the policy acts with their mean, and where they disagree the state
             is novel to it (`novelty`, the robot's gate in common/gates.py).
+        risk: a dense head more on the trunk, whose logit says whether the episode fails from this
+            state (`forward_all`), trained on the run's own outcomes (common/train.py).
     """
 
     def __init__(
@@ -37,6 +39,7 @@ class ImagePolicy(nn.Module):
         hidden: int = 128,
         batch_norm: bool = False,
         heads: int = 1,
+        risk: bool = False,
     ) -> None:
         super().__init__()
         self.action_scale = float(action_scale)
@@ -57,6 +60,7 @@ class ImagePolicy(nn.Module):
         self.head = _dense_head(flat, hidden, action_dim)
         # After the first head, so that a policy of one head is initialised as before heads existed.
         self.extra_heads = nn.ModuleList(_dense_head(flat, hidden, action_dim) for _ in range(heads - 1))
+        self.risk_head = _dense_head(flat, hidden, 1) if risk else None
 
     @property
     def heads(self) -> int:
@@ -69,8 +73,13 @@ class ImagePolicy(nn.Module):
 
     def forward_heads(self, images: torch.Tensor) -> torch.Tensor:
         """Each head's action: (heads, B, action_dim)."""
+        return self.forward_all(images)[0]
+
+    def forward_all(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Each head's action (heads, B, action_dim), and the risk head's failure logit (B,), or None without it."""
         features = self._trunk(images)
-        return self.action_scale * torch.stack([head(features) for head in (self.head, *self.extra_heads)])
+        actions = self.action_scale * torch.stack([head(features) for head in (self.head, *self.extra_heads)])
+        return actions, (self.risk_head(features)[:, 0] if self.risk_head is not None else None)
 
     def _trunk(self, images: torch.Tensor) -> torch.Tensor:
         x = images.float() / 255.0

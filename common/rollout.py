@@ -36,22 +36,25 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def policy_actor(policy: nn.Module, device: torch.device, novelty_to: Callable[[float], None] | None = None) -> Actor:
+def policy_actor(
+    policy: nn.Module, device: torch.device, observe: Callable[[float, float | None], None] | None = None
+) -> Actor:
     """Wrap a policy so it acts from the image alone.
 
     Args:
-        novelty_to: told the novelty of each state it acts in (common.model.novelty, in units of the
-            policy's action scale), for a policy of several heads; it acts with their mean, as on its own.
+        observe: told, at each state it acts in, the novelty (common.model.novelty, in units of the
+            policy's action scale) of a policy of several heads, which acts with their mean as on its
+            own, and its risk head's probability that the episode fails from there (None without one).
     """
     scale = float(getattr(policy, "action_scale", 1.0))
 
     def act(obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         with torch.no_grad():
             x = torch.from_numpy(np.ascontiguousarray(obs)).unsqueeze(0).to(device)
-            if novelty_to is None:
+            if observe is None:
                 return policy(x)[0].cpu().numpy()
-            heads = policy.forward_heads(x)
-            novelty_to(float(novelty(heads, scale)[0]))
+            heads, failure = policy.forward_all(x)
+            observe(float(novelty(heads, scale)[0]), None if failure is None else float(torch.sigmoid(failure[0])))
             return heads.mean(dim=0)[0].cpu().numpy()
 
     policy.eval()

@@ -165,6 +165,12 @@ class DaggerConfig(CollectionSettings):
     policy_heads: int = arg(
         1, "dense heads of the CNN on its one trunk, trained alike; it acts with their mean (2 or more: --ask-rate)"
     )
+    risk_head: bool = arg(
+        False,
+        "a head on the CNN's trunk that predicts whether the episode fails from the state, trained on the run's "
+        "own outcomes (the shards' stories); under --ask-rate the robot also asks where it predicts failure, "
+        "half the requests each (ThriftyDAgger's risk)",
+    )
     precision: str = arg(
         "fp32",
         "fp32, or bf16: training passes in bfloat16 autocast, channels-last, fused Adam (fast where the CPU "

@@ -162,6 +162,15 @@ class StoryRecorder:
         }
 
 
+def failed_episodes(story: dict[str, Any] | None, n: int) -> np.ndarray:
+    """Whether each of a shard's `n` samples is of an episode that failed: 1, 0 where it succeeded, -1 where
+    unknown (its episode ran on after the collection, or the samples have no story)."""
+    if story is None:
+        return np.full(n, UNKNOWN, np.int8)
+    success = story["columns"]["success"]
+    return np.where(success == UNKNOWN, UNKNOWN, 1 - success).astype(np.int8)
+
+
 def takeover_samples(story: dict[str, Any] | None, n: int) -> np.ndarray:
     """Which of a shard's `n` samples are the expert's takeovers: steps it (or a person) drove alone in
     an iteration where the student drove too (beta < 1). Demonstrations and stories unknown have none."""

@@ -108,15 +108,23 @@ def adam_step(
     device: torch.device,
     bf16: bool,
     channels_last: bool = False,
+    failed: torch.Tensor | None = None,
 ) -> float:
     """One Adam step on the minibatch (x, y), in bfloat16 autocast with `bf16`, the images channels-last with
-    `channels_last` or `bf16`; its loss."""
+    `channels_last` or `bf16`; its loss. With `failed` (1, 0, -1 unknown), the risk head's binary cross-entropy
+    on the samples whose episode's outcome is known is added to it."""
     x = x.to(device, memory_format=torch.channels_last) if bf16 or channels_last else x.to(device)
-    heads = getattr(model, "heads", 1)  # each head fits the labels on its own (common/model.py)
+    heads, risk = getattr(model, "heads", 1), None  # each head fits the labels on its own (common/model.py)
     with torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext():
-        pred = model.forward_heads(x) if heads > 1 else model(x)
+        if failed is not None:
+            pred, risk = model.forward_all(x)
+        else:
+            pred = model.forward_heads(x) if heads > 1 else model(x)
     target = y.to(device)
-    loss = nn.functional.mse_loss(pred.float(), target.expand_as(pred) if heads > 1 else target)
+    loss = nn.functional.mse_loss(pred.float(), target.expand_as(pred) if pred.dim() == 3 else target)
+    if risk is not None and (known := failed >= 0).any():
+        outcome = failed[known].to(device, torch.float32)
+        loss = loss + nn.functional.binary_cross_entropy_with_logits(risk.float()[known.to(device)], outcome)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()
@@ -152,14 +160,20 @@ def _set_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:
 
 
 def _minibatch(
-    dataset: AggregatedDataset, groups: list[tuple[np.ndarray, int]], shift: int, generator: torch.Generator
-) -> tuple[torch.Tensor, torch.Tensor]:
+    dataset: AggregatedDataset,
+    groups: list[tuple[np.ndarray, int]],
+    shift: int,
+    generator: torch.Generator,
+    failed: np.ndarray | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """A random minibatch of D: from each group of sample indices, its count of samples; the images shifted by up
-    to `shift` pixels, and the labels."""
+    to `shift` pixels, the labels, and where `failed` gives D's outcomes (dataset.failed), the samples'."""
     picks = [indices[torch.randint(len(indices), (k,), generator=generator).numpy()] for indices, k in groups]
-    images, actions = dataset.gather(np.concatenate(picks) if len(picks) > 1 else picks[0])
+    picked = np.concatenate(picks) if len(picks) > 1 else picks[0]
+    images, actions = dataset.gather(picked)
     x = torch.from_numpy(images)
-    return (random_shift(x, shift, generator) if shift > 0 else x), torch.from_numpy(actions)
+    outcomes = torch.from_numpy(failed[picked]) if failed is not None else None
+    return (random_shift(x, shift, generator) if shift > 0 else x), torch.from_numpy(actions), outcomes
 
 
 def train_policy(
@@ -187,9 +201,8 @@ def train_policy(
         generator, device: the source of the minibatch indices (seeded, for reproducible runs); where to train.
         progress: show a progress bar (on a terminal only).
         shift: if > 0, each training image is translated by up to this many pixels (random_shift).
-        precision: "fp32" or "bf16" (PRECISIONS); a bf16 policy comes from `trainable`.
         lr_at: the learning rate of each step (1 to `steps`), e.g. cosine_lr; None: the optimizer's own.
-        channels_last: feed the minibatches channels-last, as a policy made `trainable` with it expects.
+        precision, channels_last: "fp32" or "bf16" (PRECISIONS), and channels-last, as `trainable` made it.
         takeover_share: the share of each minibatch drawn from the expert's takeovers (minibatch_groups).
 
     Returns:
@@ -200,12 +213,13 @@ def train_policy(
     groups = minibatch_groups(train_idx, dataset.takeovers(), batch_size, takeover_share)
     _check_precision(precision)
     bf16, running, peak = precision == "bf16", [], optimizer.param_groups[0]["lr"]
+    failed = dataset.failed() if getattr(model, "risk_head", None) is not None else None
     model.train()
     for step in progress_bar(range(1, steps + 1), desc="train", leave=False, enabled=progress):
         if lr_at is not None:
             _set_lr(optimizer, lr_at(step))
-        x, y = _minibatch(dataset, groups, shift, generator)
-        running.append(adam_step(model, optimizer, x, y, device, bf16, channels_last))
+        x, y, outcomes = _minibatch(dataset, groups, shift, generator, failed)
+        running.append(adam_step(model, optimizer, x, y, device, bf16, channels_last, outcomes))
         if not math.isfinite(running[-1]):
             raise FloatingPointError(f"the training loss became {running[-1]} at step {len(running)}; stopped")
     _set_lr(optimizer, peak)  # what the optimizer saves and a resumed run starts from

@@ -58,8 +58,8 @@ class Config(DaggerConfig):
         super().__post_init__()
         check_range(self, 0, 100, "kp1", "kp2")
         check_range(self, 1e-6, 1e6, "d", "obstacle_clip")
-        if self.policy == "field" and self.policy_heads > 1:
-            raise ValueError("--policy-heads: a field policy has one head; use --policy image or image-bn")
+        if self.policy == "field" and (self.policy_heads > 1 or self.risk_head):
+            raise ValueError("--policy-heads, --risk-head: a field policy has one head; use --policy image or image-bn")
 
     def task_kwargs(self) -> TaskKwargs:
         """The env's image size and layout mode; the expert's field; the CNN's size and normalisation."""
@@ -77,6 +77,7 @@ class Config(DaggerConfig):
                 "batch_norm": self.policy == "image-bn",
                 "field": self.policy == "field",
                 **({"heads": self.policy_heads} if self.policy_heads > 1 else {}),
+                **({"risk": True} if self.risk_head else {}),
             },
         )
 

@@ -102,8 +102,9 @@ def test_a_run_killed_while_it_validates_in_env_processes_resumes_to_the_uninter
         ("--gate-threshold", "0.3", "--gate-hold", "3", "--labels", "expert"),
         # Minibatches weighted toward the takeovers, which a resumed run finds again in its shards' stories.
         ("--gate-threshold", "0.3", "--gate-hold", "3", "--takeover-share", "0.5"),
-        # The robot asks for help: its threshold restarts with each collection, its heads are in the checkpoints.
-        ("--ask-rate", "0.2", "--policy-heads", "3", "--labels", "expert"),
+        # The robot asks for help: its thresholds restart with each collection, its heads are in the checkpoints,
+        # its risk head learns from the outcomes in the shards' stories.
+        ("--ask-rate", "0.2", "--policy-heads", "3", "--risk-head", "--labels", "expert"),
         # A scripted person who answers the robot's requests, in the window's headless driver.
         ("--expert", "scripted", "--beta-schedule", "constant", "--beta-base", "0", "--fps", "0")
         + ("--ask-rate", "0.2", "--policy-heads", "3"),

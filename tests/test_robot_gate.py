@@ -128,3 +128,24 @@ def test_a_scripted_person_answers_each_request_and_labels_only_what_they_drive(
     rows = run_dagger(TASK, tiny_config(tmp_path, **person, ask_rate=0.2, policy_heads=3))
     assert all(0 < r["help_requests"] <= r["takeovers"] for r in rows)
     assert all(r["expert_labels"] == r["expert_steps"] == r["samples_added"] for r in rows)
+
+
+def test_with_a_risk_head_the_robot_also_asks_where_it_predicts_failure_each_cause_at_half_the_rate():
+    gate = RobotGate(rate=0.5, hold=1, bound=BOUND, risk=True)
+    gate.reset(0)
+    asked = []
+    for disagreement, failure in [(0.1, 0.2)] * 4 + [(0.1, 0.9), (0.1, 0.2), (3.0, 0.2)]:
+        gate.observe(disagreement, failure)
+        asked.append(gate.asking)
+        gate(np.array(EXPERT), EXPERT)  # the student agrees: each takeover is handed back at once
+    assert asked == [False] * 4 + [True, False, True]
+    assert (gate.requests, gate.risky_requests) == (2, 1)
+
+
+def test_a_run_with_a_risk_head_trains_it_on_its_outcomes_and_counts_the_requests_it_makes(tmp_path):
+    asks = {"ask_rate": 0.2, "policy_heads": 3, "risk_head": True, "beta_schedule": "constant", "beta_base": 0.0}
+    rows = run_dagger(TASK, tiny_config(tmp_path, **asks, iterations=3))
+    assert all(0 <= r["help_requests_risky"] <= r["help_requests"] for r in rows)
+    assert sum(r["help_requests_risky"] for r in rows) > 0
+    weights = torch.load(tmp_path / "models" / "model_3.pth", weights_only=True)
+    assert any(k.startswith("risk_head.") for k in weights["state_dict"])

@@ -113,7 +113,8 @@ def test_an_lr_schedule_sets_every_steps_lr_and_leaves_the_optimizer_at_its_peak
 
 def _story(actors, beta):
     """The parts of a shard's story that say who drove each sample (common/story.py)."""
-    return {"beta": beta, "columns": {"actor": np.array([ACTORS.index(a) for a in actors], np.uint8)}}
+    actor = np.array([ACTORS.index(a) for a in actors], np.uint8)
+    return {"beta": beta, "columns": {"actor": actor, "success": np.full(len(actors), -1, np.int8)}}
 
 
 def test_the_expert_s_takeovers_are_its_steps_alone_beside_the_student_and_weighting_draws_their_share(tmp_path):
@@ -133,7 +134,7 @@ def test_the_expert_s_takeovers_are_its_steps_alone_beside_the_student_and_weigh
     assert (k, rest) == (4, 4) and len(others) == 35
     generator = torch.Generator().manual_seed(0)
     for _ in range(20):
-        images, _ = _minibatch(dataset, [(takeovers, k), (others, rest)], 0, generator)
+        images, _, _ = _minibatch(dataset, [(takeovers, k), (others, rest)], 0, generator)
         drawn = images[:, 0, 0, 0].tolist()
         assert set(drawn[:4]) <= {23, 24, 31, 37} and not set(drawn[4:]) & {0, 23, 24, 31, 37}
     # With no takeover in D, or nothing else, the weighting draws uniformly.
@@ -150,6 +151,6 @@ def test_uniform_minibatches_draw_exactly_as_before_the_weighting_existed(tmp_pa
     ours, before = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
     groups = minibatch_groups(train_idx, dataset.takeovers(), 16, 0.0)
     for _ in range(5):
-        images, _ = _minibatch(dataset, groups, 0, ours)
+        images, _, _ = _minibatch(dataset, groups, 0, ours)
         pick = torch.randint(len(train_idx), (16,), generator=before)  # the draw of every run before
         np.testing.assert_array_equal(images.numpy(), dataset.gather(train_idx[pick.numpy()])[0])
