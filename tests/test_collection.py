@@ -161,6 +161,7 @@ def test_labels_expert_is_refused_where_the_expert_never_drives_alone():
     assert "labels" in Config(beta_base=1.0).ineffective_settings()  # behaviour cloning: every step is the expert's
 
 
+@pytest.mark.slow  # whole runs
 def test_an_iteration_that_labels_nothing_stores_an_empty_shard_and_the_run_goes_on(tmp_path):
     cfg = tiny_config(tmp_path, labels="expert", gate_threshold=2.0)  # iteration 1 (beta 1) only
     rows = run_dagger(TASK, cfg)
@@ -242,6 +243,7 @@ def test_a_run_saved_before_its_setting_became_the_default_resumes_as_that_run(t
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow  # whole runs
 def test_a_gated_run_weighted_toward_its_takeovers_trains_on_the_same_data_to_other_weights(tmp_path):
     # The untrained student drives, and the expert takes over now and then.
     student_drives = {"beta_schedule": "constant", "beta_base": 0.0, "gate_threshold": 0.9, "iterations": 1}
@@ -255,6 +257,7 @@ def test_a_gated_run_weighted_toward_its_takeovers_trains_on_the_same_data_to_ot
     assert not all(torch.equal(plain["state_dict"][k], weighted["state_dict"][k]) for k in plain["state_dict"])
 
 
+@pytest.mark.slow  # whole runs
 def test_bench_effort_counts_a_runs_labels_drives_and_takeovers_by_phase_as_its_rows_do(tmp_path, capsys):
     from bench import effort
 

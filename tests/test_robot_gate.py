@@ -88,6 +88,7 @@ def test_robot_settings_that_cannot_work_are_refused_naming_their_flag(settings,
         Config(**settings)
 
 
+@pytest.mark.slow  # whole runs
 def test_a_run_that_asks_for_help_counts_each_request_as_a_takeover_and_labels_only_them(tmp_path):
     asks = {"ask_rate": 0.2, "policy_heads": 3, "labels": "expert", "beta_schedule": "constant", "beta_base": 0.0}
     rows = run_dagger(TASK, tiny_config(tmp_path, **asks))
@@ -123,6 +124,7 @@ def test_where_the_robot_asks_a_persons_window_waits_for_the_takeover_and_says_w
         window.close()
 
 
+@pytest.mark.slow  # whole runs
 def test_a_scripted_person_answers_each_request_and_labels_only_what_they_drive(tmp_path):
     person = {"expert": "scripted", "beta_schedule": "constant", "beta_base": 0.0, "fps": 0.0}
     rows = run_dagger(TASK, tiny_config(tmp_path, **person, ask_rate=0.2, policy_heads=3))
@@ -142,6 +144,7 @@ def test_with_a_risk_head_the_robot_also_asks_where_it_predicts_failure_each_cau
     assert (gate.requests, gate.risky_requests) == (2, 1)
 
 
+@pytest.mark.slow  # whole runs
 def test_a_run_with_a_risk_head_trains_it_on_its_outcomes_and_counts_the_requests_it_makes(tmp_path):
     asks = {"ask_rate": 0.2, "policy_heads": 3, "risk_head": True, "beta_schedule": "constant", "beta_base": 0.0}
     rows = run_dagger(TASK, tiny_config(tmp_path, **asks, iterations=3))
