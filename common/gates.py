@@ -206,8 +206,8 @@ class RobotGate:
     def start(self) -> None:
         """Begin a collection: no state seen, none asked about."""
         share = self.rate / 2 if self.risk else self.rate  # with a risk head, half the requests are its
-        self.novel, self.risky, self.asking = RequestRate(share), RequestRate(share), False
-        self.requests = self.risky_requests = 0
+        self.novel, self.risky, self.asking, self.asking_risky = RequestRate(share), RequestRate(share), False, False
+        self.requests = self.risky_requests = 0  # those the expert answered (not those a roll-in passed over)
 
     def observe(self, novelty: float, failure: float | None = None) -> None:
         """The student's novelty at the state of the coming step, and with a risk head its probability of
@@ -216,15 +216,20 @@ class RobotGate:
         novel = self.novel(novelty)  # every state seen counts towards the thresholds, the expert's too
         risky = failure is not None and self.risky(failure)
         self.asking = (novel or risky) and not self.driving
-        self.requests += self.asking
-        self.risky_requests += self.asking and risky
+        self.asking_risky = self.asking and risky
 
     def reset(self, seed: int) -> None:
         self.driving, self.agreeing = False, 0
 
     def answered(self, person_drives: bool) -> None:
         """A person's window played the step (common/human.py): whether they drive it, which no request needs."""
+        if self.asking and person_drives:
+            self._count()
         self.asking, self.driving = False, person_drives
+
+    def _count(self) -> None:
+        self.requests += 1
+        self.risky_requests += self.asking_risky
 
     def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
         asking, self.asking = self.asking, False  # not where the student did not act (beta 1, a switch coin)
@@ -234,6 +239,7 @@ class RobotGate:
             self.driving = self.agreeing < self.hold
             return Turn(expert_acts=True, labelled=True)
         if asking:
+            self._count()
             self.driving, self.agreeing = True, 0
             return Turn(expert_acts=True, labelled=True, takes_over=True)
         return Turn(expert_acts=False, labelled=True)

@@ -152,3 +152,18 @@ def test_a_run_with_a_risk_head_trains_it_on_its_outcomes_and_counts_the_request
     assert sum(r["help_requests_risky"] for r in rows) > 0
     weights = torch.load(tmp_path / "models" / "model_3.pth", weights_only=True)
     assert any(k.startswith("risk_head.") for k in weights["state_dict"])
+
+
+def test_a_request_counts_once_it_is_answered_not_where_a_rollin_already_drives():
+    gate = RobotGate(rate=0.5, hold=1, bound=BOUND)
+    for _ in range(3):  # ties: not novel
+        gate.observe(0.1)
+        gate(np.array(EXPERT), EXPERT)
+    gate.observe(5.0)  # novel: it asks, but the step is played by a roll-in, which never calls the gate
+    assert gate.asking and gate.requests == 0
+    gate.observe(6.0)
+    gate.answered(person_drives=False)  # a person's window, the person not driving: no request answered
+    assert gate.requests == 0
+    gate.observe(7.0)
+    gate.answered(person_drives=True)
+    assert gate.requests == 1 and not gate.asking
