@@ -2,6 +2,11 @@
 
     python -m bench.effort data/franka_pick
     python -m bench.effort data/bench/franka_pick/RUN/data --models-dir data/bench/franka_pick/RUN/models
+    python -m bench.effort --curves A.json,B.json --figure docs/results/effort.png   # the effort figure
+
+With --curves it draws instead the effort figure: test success against the expert's labels, one
+line per compared scheme, from the label curves of `bench.run --methods ... --compare ... --curves
+... --json` (a scheme in several files is drawn from the first).
 
 Reads the run's shards (checked against its manifest, as common.export does) and counts, per
 phase of the task's expert at the stored state (common/story.py): the samples, those the expert
@@ -22,13 +27,16 @@ from common.cli import quiet_interrupt
 
 quiet_interrupt(__name__)  # Ctrl-C while the imports below load ends quietly
 
+import json
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
+from bench.figures import plot_label_curve
 from common.cli import arg, run_script
 from common.dataset import DatasetError
 from common.export import read_run
+from common.fileio import check_writable, output_of
 from common.story import ACTORS
 
 PROG = "python -m bench.effort"
@@ -39,12 +47,18 @@ COUNTS = ("samples", "drove", "takeovers")
 class Config:
     """Count a run's expert effort by phase, from its shards."""
 
-    data_dir: str = arg("", "the run's data folder, of iter_NNN.pkl shards", positional=True)
+    data_dir: str = arg("", "the run's data folder, of iter_NNN.pkl shards", positional="optional")
     models_dir: str = arg("", "the run's models folder, where its run.json is (empty: found beside the data folder)")
+    curves: str = arg("", "instead: comparisons' JSON files with label curves, comma-separated (bench.run --json)")
+    figure: str = arg("", "--curves: the PNG of the effort figure to draw")
 
     def __post_init__(self) -> None:
-        if not Path(self.data_dir).is_dir():
-            raise ValueError(f"{self.data_dir}: no such data folder")
+        if self.curves:
+            if not self.figure:
+                raise ValueError("--curves: give --figure, the PNG to draw")
+            check_writable(self.figure, "--figure")
+        elif not self.data_dir or not Path(self.data_dir).is_dir():
+            raise ValueError(f"{self.data_dir or '(none)'}: no such data folder")
 
 
 def effort_by_phase(shards: list[dict[str, Any]]) -> dict[str, Counter]:
@@ -64,7 +78,31 @@ def effort_by_phase(shards: list[dict[str, Any]]) -> dict[str, Counter]:
     return counted
 
 
+def effort_curves(paths: list[str]) -> dict[str, list[dict[str, Any]]]:
+    """Each compared scheme's label curve, pooled over its seeds, from the first file that has it."""
+    curves: dict[str, list[dict[str, Any]]] = {}
+    for path in paths:
+        try:
+            compared = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as e:
+            raise ValueError(f"{path}: not a comparison's JSON ({e})") from None
+        for task in compared.values():
+            if "curves" not in task:
+                raise ValueError(f"{path}: no label curves (bench.run ... --curves PNG --json {path})")
+            for label, rows in task["curves"].items():
+                curves.setdefault(label, rows)
+    return curves
+
+
 def report(cfg: Config) -> None:
+    if cfg.curves:
+        curves = effort_curves(cfg.curves.split(","))
+        for label, rows in curves.items():
+            print(f"{label}: " + " ".join(f"{r['expert_labels']}:{r['success_rate']:.2f}" for r in rows))
+        with output_of("--figure", cfg.figure):
+            plot_label_curve(curves, Path(cfg.figure), "test success against the expert's labels")
+        print(f"wrote {cfg.figure}")
+        return
     task, _, manifest_path, shards, _ = read_run(Path(cfg.data_dir), cfg.models_dir)
     counted = effort_by_phase(shards)
     phases = sorted(set().union(*counted.values()))

@@ -32,12 +32,13 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
     """Build `cls` from the command line: every field is a flag showing its help and default.
 
     A field's type is its default's; a field whose metadata has positional=True is a positional
-    argument; "choices" restricts its values; "presets" ({value: {field: value}}) makes a field a
-    preset, whose value sets the fields it names that the command line leaves out (two presets
-    that set one of them apart end the program). Bad values, including those that
-    `cls.__post_init__` rejects with ValueError, end the program with one line on stderr and
-    exit code 2. So do settings that the command line sets away from their defaults where, under the
-    other settings, they would change nothing (the dataclass's `ineffective_settings()`, if it has one:
+    argument (positional="optional": one that may be left out, at its default); "choices"
+    restricts its values; "presets" ({value: {field: value}}) makes a field a preset, whose value
+    sets the fields it names that the command line leaves out (two presets that set one of them
+    apart end the program). Bad values, including those that `cls.__post_init__` rejects with
+    ValueError, end the program with one line on stderr and exit code 2. So do settings that the
+    command line sets away from their defaults where, under the other settings, they would change
+    nothing (the dataclass's `ineffective_settings()`, if it has one:
     {field: why}); a default that has no effect stays silent.
     """
     parser = _OneLineParser(prog=prog, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -46,7 +47,8 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
         meta, group = f.metadata, groups[f.name]
         kwargs: dict[str, Any] = {"help": meta.get("help", "")}
         if meta.get("positional"):
-            group.add_argument(f.name, type=type(f.default), **kwargs)
+            optional = {"nargs": "?", "default": f.default} if meta["positional"] == "optional" else {}
+            group.add_argument(f.name, type=type(f.default), **optional, **kwargs)
             continue
         flag = "--" + f.name.replace("_", "-")
         if isinstance(f.default, bool):

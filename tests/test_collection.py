@@ -268,3 +268,26 @@ def test_bench_effort_counts_a_runs_labels_drives_and_takeovers_by_phase_as_its_
     total = printed[-1].split()
     assert total == ["all", "80", str(sum(r["expert_steps"] for r in rows)), str(sum(r["takeovers"] for r in rows))]
     assert 0 < int(total[3]) < int(total[2]) < 80
+
+
+def test_the_effort_figure_draws_each_compared_scheme_once_from_the_label_curves(tmp_path, capsys):
+    from bench import effort
+
+    def comparison(name, curves):
+        path = tmp_path / name
+        path.write_text(json.dumps({"franka_pick": {"curves": curves}}))
+        return str(path)
+
+    def row(labels, rate):
+        return {"expert_labels": labels, "success_rate": rate, "wilson95": [rate - 0.1, rate + 0.1]}
+
+    first = comparison("a.json", {"gated": [row(600, 0.2), row(1200, 0.9)], "takeovers": [row(200, 0.5)]})
+    second = comparison("b.json", {"gated": [row(600, 0.0)], "robot": [row(200, 0.4), row(400, 0.7)]})
+    figure = tmp_path / "effort.png"
+    effort.report(effort.Config(curves=f"{first},{second}", figure=str(figure)))
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[:3] == ["gated: 600:0.20 1200:0.90", "takeovers: 200:0.50", "robot: 200:0.40 400:0.70"]
+    assert figure.stat().st_size > 0
+    (tmp_path / "c.json").write_text(json.dumps({"franka_pick": {"runs": {}}}))
+    with pytest.raises(ValueError, match="no label curves"):
+        effort.report(effort.Config(curves=str(tmp_path / "c.json"), figure=str(figure)))
