@@ -51,6 +51,7 @@ class Config:
     models_dir: str = arg("", "the run's models folder, where its run.json is (empty: found beside the data folder)")
     curves: str = arg("", "instead: comparisons' JSON files with label curves, comma-separated (bench.run --json)")
     figure: str = arg("", "--curves: the PNG of the effort figure to draw")
+    names: str = arg("", "--curves: the schemes' names in the figure, comma-separated, in the order printed")
 
     def __post_init__(self) -> None:
         if self.curves:
@@ -99,6 +100,11 @@ def report(cfg: Config) -> None:
         curves = effort_curves(cfg.curves.split(","))
         for label, rows in curves.items():
             print(f"{label}: " + " ".join(f"{r['expert_labels']}:{r['success_rate']:.2f}" for r in rows))
+        if cfg.names:
+            names = cfg.names.split(",")
+            if len(names) != len(curves):
+                raise ValueError(f"--names: {len(names)} names for {len(curves)} schemes")
+            curves = dict(zip(names, curves.values(), strict=True))
         with output_of("--figure", cfg.figure):
             plot_label_curve(curves, Path(cfg.figure), "test success against the expert's labels")
         print(f"wrote {cfg.figure}")

@@ -288,6 +288,8 @@ def test_the_effort_figure_draws_each_compared_scheme_once_from_the_label_curves
     printed = capsys.readouterr().out.splitlines()
     assert printed[:3] == ["gated: 600:0.20 1200:0.90", "takeovers: 200:0.50", "robot: 200:0.40 400:0.70"]
     assert figure.stat().st_size > 0
+    with pytest.raises(ValueError, match="--names: 2 names for 3 schemes"):
+        effort.report(effort.Config(curves=f"{first},{second}", figure=str(figure), names="a,b"))
     (tmp_path / "c.json").write_text(json.dumps({"franka_pick": {"runs": {}}}))
     with pytest.raises(ValueError, match="no label curves"):
         effort.report(effort.Config(curves=str(tmp_path / "c.json"), figure=str(figure)))
