@@ -278,6 +278,12 @@ class DaggerConfig(CollectionSettings):
                 ineffective.setdefault(name, never)
         return ineffective
 
+    def head_kwargs(self) -> dict[str, Any]:
+        """The policy builder's keyword arguments for the CNN's extra heads, only those away from one plain head,
+        so that the policy settings of the runs and checkpoints before heads existed stay as they were."""
+        heads = {"heads": self.policy_heads} if self.policy_heads > 1 else {}
+        return heads | ({"risk": True} if self.risk_head else {})
+
     def task_kwargs(self) -> TaskKwargs:
         """The keyword arguments of task.make_env, task.make_expert and task.make_policy.
 

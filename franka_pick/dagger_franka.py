@@ -119,9 +119,7 @@ class Config(DaggerConfig):
             **({"cubes": self.cubes} if self.variant == "stack" else {}),
         }
         views = {"in_channels": VIEWS} if self.variant == "stack" else {}
-        heads = {"heads": self.policy_heads} if self.policy_heads > 1 else {}
-        heads |= {"risk": True} if self.risk_head else {}
-        return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size, **views, **heads})
+        return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size, **views, **self.head_kwargs()})
 
 
 def main() -> None:

@@ -76,8 +76,7 @@ class Config(DaggerConfig):
                 "image_size": self.image_size,
                 "batch_norm": self.policy == "image-bn",
                 "field": self.policy == "field",
-                **({"heads": self.policy_heads} if self.policy_heads > 1 else {}),
-                **({"risk": True} if self.risk_head else {}),
+                **self.head_kwargs(),
             },
         )
 
