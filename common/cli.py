@@ -34,7 +34,7 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
     A field's type is its default's; a field whose metadata has positional=True is a positional
     argument (positional="optional": one that may be left out, at its default); "choices"
     restricts its values; "presets" ({value: {field: value}}) makes a field a preset, whose value
-    sets the fields it names that the command line leaves out (two presets that set one of them
+    sets the fields it names that the command line leaves out and `cls` has (two presets that set one of them
     apart end the program). Bad values, including those that `cls.__post_init__` rejects with
     ValueError, end the program with one line on stderr and exit code 2. So do settings that the
     command line sets away from their defaults where, under the other settings, they would change
@@ -61,7 +61,7 @@ def parse_config(cls: type[C], description: str, argv: list[str] | None = None, 
     for f in dataclasses.fields(cls):
         preset = f"{_flag(f.name)} {args[f.name]}"
         for name, value in f.metadata.get("presets", {}).get(args[f.name], {}).items():
-            if name in given:
+            if name in given or name not in args:  # a config that borrows the preset's flag may lack the field
                 continue
             if name in set_by and args[name] != value:
                 fail(f"{set_by[name]} and {preset} set {_flag(name)} apart: give it", parser.prog)

@@ -29,8 +29,8 @@ from common.dagger import dagger_main
 from common.settings import DaggerConfig, TaskKwargs
 from franka_pick.env import MAX_STEPS, SUCCESS_MODES
 from franka_pick.scene import GOAL_MODES
-from franka_pick.stack import MAX_CUBES, STACK_TRAINING, VIEWS
-from franka_pick.task import TASK, VARIANTS
+from franka_pick.stack import MAX_CUBES, ORDERS, STACK_TRAINING, VIEWS
+from franka_pick.task import STACK_ONLY, TASK, VARIANTS, stack_settings
 
 
 @dataclass
@@ -73,6 +73,12 @@ class Config(DaggerConfig):
         presets={"stack": STACK_TRAINING},
     )
     cubes: int = arg(3, f"--variant stack: how many cubes the tower has, 1 to {MAX_CUBES}")
+    order: str = arg(
+        "shade",
+        "--variant stack: which cube goes next: shade (cube k on cube k - 1, in the order of their shades) or "
+        "nearest (the loose cube nearest the fingers, any cube at any level)",
+        choices=ORDERS,
+    )
     goal_mode: str = arg(
         "fixed",
         "fixed: the goal at (0.2, 0); random: a new goal on the table each episode (pick only)",
@@ -103,7 +109,7 @@ class Config(DaggerConfig):
         if self.variant == "stack":
             ineffective["success"] = "has no effect with --variant stack: a tower must stand complete, let go"
         else:
-            ineffective["cubes"] = "is for --variant stack"
+            ineffective |= STACK_ONLY
         return ineffective
 
     def task_kwargs(self) -> TaskKwargs:
@@ -116,7 +122,7 @@ class Config(DaggerConfig):
             "variant": self.variant,
             "goal_mode": self.goal_mode,
             "success": self.success,
-            **({"cubes": self.cubes} if self.variant == "stack" else {}),
+            **stack_settings(self),
         }
         views = {"in_channels": VIEWS} if self.variant == "stack" else {}
         return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size, **views, **self.head_kwargs()})

@@ -26,7 +26,7 @@ from common.cli import new_default
 from common.replay import DemoConfig, demo_main
 from franka_pick.dagger_franka import Config as TrainConfig
 from franka_pick.replay import Config as ReplayConfig
-from franka_pick.task import TASK
+from franka_pick.task import STACK_ONLY, TASK, stack_settings
 
 
 @dataclass
@@ -38,11 +38,12 @@ class Config(DemoConfig):
     goal_mode: str = new_default(TrainConfig, "goal_mode", "fixed")
     success: str = new_default(TrainConfig, "success", "near")
     cubes: int = new_default(TrainConfig, "cubes", 3)
+    order: str = new_default(TrainConfig, "order", "shade")
     push: float = new_default(ReplayConfig, "push", 0.0)
 
     def ineffective_settings(self) -> dict[str, str]:
-        """--cubes is for the stack variant alone."""
-        return {} if self.variant == "stack" else {"cubes": "is for --variant stack"}
+        """--cubes and --order are for the stack variant alone."""
+        return {} if self.variant == "stack" else dict(STACK_ONLY)
 
     def label(self) -> str:
         return "FSM expert"
@@ -54,7 +55,7 @@ class Config(DemoConfig):
             "goal_mode": self.goal_mode,
             "success": self.success,
             "push": self.push,
-            **({"cubes": self.cubes} if self.variant == "stack" else {}),
+            **stack_settings(self),
         }
 
 

@@ -1,15 +1,22 @@
-"""The stack variant: build a tower of N cubes on the goal square, in the order their shades give.
+"""The stack variant: build a tower of N cubes on the goal square.
 
-Cube 0 goes on the square, cube k on cube k - 1. The cubes have distinct grays in the policy's
-image, so which cube comes next, and which are already stacked, can be read off it. Which cube
-the robot should move now, and where to, is read off the true state at every step, as the pick
-expert reads its phase, so that it holds on states a student produced:
+Which cube goes where is one of two rules (`--order`, ORDERS), each read off the true state at
+every step, as the pick expert reads its phase, so that it holds on states a student produced.
+
+"shade": cube 0 goes on the square, cube k on cube k - 1. The cubes have distinct grays in the
+policy's image, so which cube comes next, and which are already stacked, can be read off it.
 
 - a cube in the fingers stays the one moved: to the tower if it is the next one, else back to
   where it started;
 - otherwise a loose cube that lies where the next cube must go (a toppled tower, a cube put on
   the wrong one) is cleared away to its start first;
 - otherwise the next cube, the first one not in place, goes on top of the tower.
+
+"nearest": any cube may stand at any level, so the policy need not tell the cubes apart.
+
+- a cube in the fingers stays the one moved, and goes on top of the tower;
+- otherwise a loose cube that lies where the next cube must go is the next one;
+- otherwise the loose cube nearest the fingers is.
 
 `info` carries that cube as "object" and where it goes as "goal", so the pick expert's phases
 (common to both variants: franka_pick/expert.py) carry it; `StackExpert` adds what a tower needs
@@ -32,6 +39,7 @@ from franka_pick.expert import FSMExpert, Phase
 from franka_pick.scene import DEFAULT_GOAL, GOAL_RGBA, OBJECT_SIZE, Task, p
 
 MAX_CUBES = 3
+ORDERS = ("shade", "nearest")  # which cube goes next: see the module's docstring
 # Each cube's centre within this of the one below it, horizontally: a third of a cube's width.
 STACK_TOLERANCE = OBJECT_SIZE / 3
 # ... and within this of its level's height, OBJECT_SIZE / 2 + k OBJECT_SIZE: a cube resting on
@@ -105,21 +113,34 @@ def level_height(level: int) -> float:
     return OBJECT_SIZE / 2 + level * OBJECT_SIZE
 
 
-def tower_height(cubes: np.ndarray, goal: np.ndarray, radius: float) -> int:
-    """How many cubes, in order, stand stacked: cube 0 on the square, cube k on cube k - 1.
+def tower(cubes: np.ndarray, goal: np.ndarray, radius: float, order: str = "shade") -> list[int]:
+    """The cubes that stand stacked, bottom first: on the square, then each on the one below.
 
     Args:
         cubes: (N, 3) the cubes' centres, in their order.
         goal: the goal square's centre.
-        radius: how far from the square's centre cube 0 may stand.
+        radius: how far from the square's centre the bottom cube may stand.
+        order: "shade": cube k must be the tower's k-th; "nearest": any cube may stand at any level (of
+            two that could, the one nearest the centre below).
     """
-    below = np.asarray(goal, dtype=np.float64)[:2]
-    for k, cube in enumerate(cubes):
-        tolerance = radius if k == 0 else STACK_TOLERANCE
-        if np.linalg.norm(cube[:2] - below) >= tolerance or abs(cube[2] - level_height(k)) >= LEVEL_TOLERANCE:
-            return k
-        below = cube[:2]
-    return len(cubes)
+    below, built = np.asarray(goal, dtype=np.float64)[:2], []
+    for level in range(len(cubes)):
+        tolerance = radius if level == 0 else STACK_TOLERANCE
+        candidates = [level] if order == "shade" else [j for j in range(len(cubes)) if j not in built]
+        offsets = {j: float(np.linalg.norm(cubes[j][:2] - below)) for j in candidates}
+        standing = [
+            j for j in candidates if offsets[j] < tolerance and abs(cubes[j][2] - level_height(level)) < LEVEL_TOLERANCE
+        ]
+        if not standing:
+            break
+        built.append(min(standing, key=offsets.__getitem__))
+        below = cubes[built[-1]][:2]
+    return built
+
+
+def tower_height(cubes: np.ndarray, goal: np.ndarray, radius: float, order: str = "shade") -> int:
+    """How many cubes stand stacked (`tower`)."""
+    return len(tower(cubes, goal, radius, order))
 
 
 class Move(NamedTuple):
@@ -130,34 +151,59 @@ class Move(NamedTuple):
     clearing: bool  # the cube is in the way or in the fingers out of turn: it goes back to its start
 
 
-def next_move(cubes: np.ndarray, starts: np.ndarray, goal: np.ndarray, radius: float, held: int | None) -> Move:
-    """The cube to move at this state and where to (the rule in the module's docstring).
+def next_move(
+    cubes: np.ndarray,
+    starts: np.ndarray,
+    goal: np.ndarray,
+    radius: float,
+    held: int | None,
+    order: str = "shade",
+    fingers: np.ndarray | None = None,
+) -> Move:
+    """The cube to move at this state and where to (the rules in the module's docstring).
 
     Args:
         cubes: (N, 3) the cubes' centres.
         starts: (N, 3) where each cube started.
         goal: the goal square's centre.
-        radius: the square's success radius, for cube 0.
+        radius: the square's success radius, for the bottom cube.
         held: the cube in the fingers, if one is.
+        order: "shade" or "nearest" (ORDERS).
+        fingers: the fingers' centre, which "nearest" measures from.
     """
-    k = tower_height(cubes, goal, radius)
+    built = tower(cubes, goal, radius, order)
+    k = len(built)
 
     def spot(level: int) -> np.ndarray:
-        below = np.asarray(goal, dtype=np.float64)[:2] if level == 0 else cubes[level - 1][:2]
+        below = np.asarray(goal, dtype=np.float64)[:2] if level == 0 else cubes[built[level - 1]][:2]
         return np.array([below[0], below[1], level_height(level)])
 
     if held is not None:
-        # The next cube, or the one just put on top and still in the fingers (to be let go).
-        if held in (k, k - 1):
-            return Move(held, spot(held), False)
-        return Move(held, starts[held].copy(), True)
+        if held in built[-1:]:  # just put on top and still in the fingers, to be let go
+            return Move(held, spot(k - 1), False)
+        if order == "nearest":
+            return Move(held, spot(built.index(held) if held in built else k), False)
+        if held == k:
+            return Move(held, spot(k), False)
+        return Move(held, starts[held].copy(), True)  # out of turn: back to its start
     if k == len(cubes):  # built: the top cube, where it stands
-        return Move(k - 1, spot(k - 1), False)
+        return Move(built[-1], spot(k - 1), False)
     target = spot(k)
-    for j in range(k + 1, len(cubes)):
-        if np.linalg.norm(cubes[j][:2] - target[:2]) < OBJECT_SIZE * 1.5 and cubes[j][2] < target[2] + OBJECT_SIZE:
-            return Move(j, starts[j].copy(), True)
-    return Move(k, target, False)
+    loose = [j for j in range(len(cubes)) if j not in built]
+    in_the_way = [
+        j
+        for j in loose
+        if np.linalg.norm(cubes[j][:2] - target[:2]) < OBJECT_SIZE * 1.5 and cubes[j][2] < target[2] + OBJECT_SIZE
+    ]
+    if order == "shade":
+        for j in in_the_way:
+            if j > k:
+                return Move(j, starts[j].copy(), True)
+        return Move(k, target, False)
+    # Nearest: a cube where the next one goes is the next one; else the loose cube nearest the fingers.
+    reach = np.asarray(fingers if fingers is not None else goal, dtype=np.float64)
+    nearest = min(in_the_way or loose, key=lambda j: float(np.linalg.norm(cubes[j] - reach)))
+    return Move(nearest, target, False)
 
 
 class StackScene(Task):
@@ -247,15 +293,18 @@ class FrankaStackEnv(FrankaPickEnv):
 
     Args:
         cubes: how many cubes, 1 to MAX_CUBES.
+        order: which cube goes next, one of ORDERS (the module's docstring).
         max_steps: steps before the episode is truncated; None: MAX_STEPS of the number of cubes.
         kwargs: FrankaPickEnv's image_size, obj_range, distance_threshold, render_mode, render_size,
             camera (by default STACK_CAMERA), render_view and push.
     """
 
-    def __init__(self, cubes: int = 3, max_steps: int | None = None, **kwargs: Any) -> None:
+    def __init__(self, cubes: int = 3, order: str = "shade", max_steps: int | None = None, **kwargs: Any) -> None:
         if not 1 <= cubes <= MAX_CUBES:
             raise ValueError(f"cubes must be in [1, {MAX_CUBES}], got {cubes}")
-        self.cubes = int(cubes)
+        if order not in ORDERS:
+            raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
+        self.cubes, self.order = int(cubes), order
         kwargs.setdefault("camera", STACK_CAMERA)
         super().__init__(max_steps=MAX_STEPS[self.cubes] if max_steps is None else max_steps, **kwargs)
         second = SECOND_CAMERA
@@ -294,7 +343,7 @@ class FrankaStackEnv(FrankaPickEnv):
         client = self.sim.physics_client
         cubes = self.scene.positions()
         return bool(
-            tower_height(cubes, self.scene.goal, self.distance_threshold) == self.cubes
+            tower_height(cubes, self.scene.goal, self.distance_threshold, self.order) == self.cubes
             and all(np.linalg.norm(client.getBaseVelocity(b)[0]) < PLACED_MAX_SPEED for b in self._bodies())
             and self.robot.get_fingers_width() > PLACED_MIN_FINGERS
             and not any(self._touching(b)[0] for b in self._bodies())
@@ -309,7 +358,8 @@ class FrankaStackEnv(FrankaPickEnv):
         reach = [np.linalg.norm(cubes[k] - ee) if grasps[k] else np.inf for k in range(self.cubes)]
         nearest = int(np.argmin(reach))
         held = nearest if reach[nearest] < OBJECT_SIZE else None
-        move = next_move(cubes, self.scene.starts, self.scene.goal, self.distance_threshold, held)
+        move = next_move(cubes, self.scene.starts, self.scene.goal, self.distance_threshold, held, self.order, ee)
+        built = tower(cubes, self.scene.goal, self.distance_threshold, self.order)
         return {
             "ee": ee,
             "fingers": float(self.robot.get_fingers_width()),
@@ -323,7 +373,8 @@ class FrankaStackEnv(FrankaPickEnv):
             "cubes": cubes,
             "cube": move.cube,
             "clearing": move.clearing,
-            "stacked": tower_height(cubes, self.scene.goal, self.distance_threshold),
+            "stacked": len(built),
+            "tower": built,
         }
 
 
@@ -385,8 +436,8 @@ class StackExpert:
         far = np.linalg.norm(np.asarray(info["object"])[:2] - np.asarray(info["goal"])[:2]) > self.tower_radius
         if pick_phase is Phase.MOVE_TO_GOAL and far and info["object"][2] - OBJECT_SIZE / 2 < top + self.clearance:
             return StackPhase.LIFT
-        if pick_phase is Phase.MOVE_TO_OBJECT and info["stacked"] and not info["grasp"]:
-            tower = cubes[info["stacked"] - 1]
+        if pick_phase is Phase.MOVE_TO_OBJECT and info["tower"] and not info["grasp"]:
+            tower = cubes[info["tower"][-1]]
             beside = np.linalg.norm(ee[:2] - tower[:2]) < self.tower_radius
             going_elsewhere = np.linalg.norm(ee[:2] - np.asarray(info["object"])[:2]) > self.tower_radius
             if beside and going_elsewhere and ee[2] < tower[2] + OBJECT_SIZE / 2 + self.clearance + MAX_EE_STEP:

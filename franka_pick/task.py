@@ -22,19 +22,29 @@ from franka_pick.stack import FrankaStackEnv, StackExpert
 VARIANTS = (*PICK_VARIANTS, "stack")
 
 
-def make_env(variant: str = "pick", cubes: int | None = None, **kwargs: Any) -> FrankaPickEnv:
+def make_env(variant: str = "pick", cubes: int | None = None, order: str | None = None, **kwargs: Any) -> FrankaPickEnv:
     """The env of a variant: FrankaPickEnv, or FrankaStackEnv with `cubes` cubes (3 by default) for "stack".
 
     Args:
         variant: one of VARIANTS.
-        cubes: the stack variant's number of cubes; the other variants take none.
+        cubes, order: the stack variant's number of cubes and which goes next ("shade" by default); the other
+            variants take neither.
         kwargs: FrankaPickEnv's other settings.
     """
     if variant == "stack":
-        return FrankaStackEnv(cubes=3 if cubes is None else cubes, **kwargs)
-    if cubes is not None:
-        raise ValueError(f"cubes is for the stack variant, not {variant!r}")
+        return FrankaStackEnv(cubes=3 if cubes is None else cubes, order=order or "shade", **kwargs)
+    if cubes is not None or order is not None:
+        raise ValueError(f"cubes and order are for the stack variant, not {variant!r}")
     return FrankaPickEnv(variant=variant, **kwargs)
+
+
+def stack_settings(config: Any) -> dict[str, Any]:
+    """The env keyword arguments of a config's stack settings (--cubes, --order), none for another variant."""
+    return {"cubes": config.cubes, "order": config.order} if config.variant == "stack" else {}
+
+
+STACK_ONLY = {"cubes": "is for --variant stack", "order": "is for --variant stack"}
+"""What a config's ineffective_settings says of the stack's settings under another variant."""
 
 
 def make_expert(env: gym.Env, **kwargs: Any) -> FSMExpert | StackExpert:

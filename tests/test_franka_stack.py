@@ -54,6 +54,29 @@ def test_a_tower_counts_the_cubes_stacked_in_order_and_nothing_else():
     # Off the square: no tower at all.
     assert tower_height(_tower((0.06, 0, 0), (0.06, 0, 0)), GOAL, RADIUS) == 0
 
+    # Under --order nearest any cube may stand at any level, but a pile is still no tower.
+    assert tower_height(wrong_order, GOAL, RADIUS, "nearest") == 3
+    assert tower_height(pile, GOAL, RADIUS, "nearest") == 1
+
+
+def test_under_the_nearest_order_the_loose_cube_nearest_the_fingers_goes_next_and_a_blocking_one_first():
+    starts = np.array([[0.0, -0.1, 0.02], [0.0, 0.0, 0.02], [0.0, 0.1, 0.02]])
+    for k in range(3):
+        assert next_move(starts, starts, GOAL, RADIUS, None, "nearest", starts[k] + [0, 0, 0.1]).cube == k
+    # Cube 2 at the square's edge, in the way, is the next one wherever the fingers are, and goes to the
+    # centre; a held cube stays the one moved and never goes back to its start.
+    blocked = starts.copy()
+    blocked[2] = [GOAL[0] + RADIUS * 1.1, 0.0, 0.02]
+    move = next_move(blocked, starts, GOAL, RADIUS, None, "nearest", starts[0])
+    assert move.cube == 2 and not move.clearing and np.allclose(move.target, [*GOAL[:2], level_height(0)])
+    move = next_move(starts, starts, GOAL, RADIUS, 1, "nearest", starts[0])
+    assert move.cube == 1 and not move.clearing
+    # On a tower of cube 2 under cube 0, cube 1 goes on cube 0.
+    bottom, top = _tower((0, 0, 0), (0, 0, 0))
+    cubes = np.array([top, starts[1], bottom])
+    move = next_move(cubes, starts, GOAL, RADIUS, None, "nearest", GOAL)
+    assert move.cube == 1 and np.allclose(move.target, [*cubes[0][:2], level_height(2)])
+
 
 def test_the_cube_to_move_is_the_held_one_then_whatever_blocks_the_spot_then_the_next():
     starts = np.array([[0.0, -0.1, 0.02], [0.0, 0.0, 0.02], [0.0, 0.1, 0.02]])
@@ -180,12 +203,13 @@ def test_the_expert_rebuilds_a_toppled_tower():
 
 def test_cubes_without_the_stack_variant_and_a_criterion_under_it_are_refused():
     assert isinstance(make_env(variant="stack", cubes=1, image_size=16), FrankaStackEnv)
-    with pytest.raises(ValueError, match="cubes is for the stack variant"):
+    with pytest.raises(ValueError, match="cubes and order are for the stack variant"):
         make_env(variant="pick", cubes=2)
     with pytest.raises(ValueError, match="cubes must be in"):
         make_env(variant="stack", cubes=4)
     for args, message in (
         (["--cubes", "2"], "--cubes is for --variant stack"),
+        (["--order", "nearest"], "--order is for --variant stack"),
         (["--variant", "stack", "--success", "placed"], "--success has no effect with --variant stack"),
         (["--variant", "stack", "--cubes", "0"], "--cubes must be in [1, 3]"),
     ):
