@@ -12,12 +12,15 @@ import torch
 from entry import run_main
 
 from common.checkpoint import load_checkpoint
+from common.cli import parse_config
+from franka_pick.demo_expert import Config as DemoConfig
 from franka_pick.scene import OBJECT_SIZE
 from franka_pick.stack import (
     LEVEL_TOLERANCE,
     MAX_STEPS,
     MIN_CUBE_SPACING,
     MIN_START_BEHIND_GOAL,
+    ORDERS,
     STACK_TOLERANCE,
     STACK_VIEWS,
     VIEWS,
@@ -164,23 +167,27 @@ def test_the_hand_camera_follows_the_fingers_and_sees_the_cube_between_them():
         env.close()
 
 
-@pytest.mark.parametrize("cubes", [1, *(pytest.param(n, marks=pytest.mark.slow) for n in (2, 3))])
-def test_the_expert_builds_the_tower(cubes):
-    env = make_env(variant="stack", cubes=cubes, image_size=16)
+@pytest.mark.parametrize(
+    "cubes, order",
+    [(1, "shade"), *(pytest.param(n, order, marks=pytest.mark.slow) for n in (2, 3) for order in ORDERS)],
+)
+def test_the_expert_builds_the_tower(cubes, order):
+    env = make_env(variant="stack", cubes=cubes, order=order, image_size=16)
     expert = TASK.make_expert(env)
     try:
         for seed in range(2):
             success, info = _play(env, expert, seed)
             assert success and info["stacked"] == cubes
-            assert tower_height(info["cubes"], GOAL, RADIUS) == cubes
+            assert tower_height(info["cubes"], GOAL, RADIUS, order) == cubes
     finally:
         env.close()
     assert env.max_steps == MAX_STEPS[cubes]
 
 
 @pytest.mark.slow
-def test_the_expert_rebuilds_a_toppled_tower():
-    env = make_env(variant="stack", cubes=2, image_size=16)
+@pytest.mark.parametrize("order", ORDERS)
+def test_the_expert_rebuilds_a_toppled_tower(order):
+    env = make_env(variant="stack", cubes=2, order=order, image_size=16)
     expert = TASK.make_expert(env)
     try:
         _, info = env.reset(seed=3)
@@ -189,8 +196,9 @@ def test_the_expert_rebuilds_a_toppled_tower():
             _, _, terminated, truncated, info = env.step(expert(info))
             if info["stacked"] == 2 and not info["grasp"] and not toppled:
                 # Knock the top cube off the tower, onto the table beside it.
-                bottom = info["cubes"][0]
-                body = env.sim._bodies_idx["cube_1"]
+                lowest, highest = info["tower"]
+                bottom = info["cubes"][lowest]
+                body = env.sim._bodies_idx[f"cube_{highest}"]
                 beside = [bottom[0] - 0.01, bottom[1] + 0.08, level_height(0)]
                 env.sim.physics_client.resetBasePositionAndOrientation(body, beside, [0, 0, 0, 1])
                 toppled = True
@@ -199,6 +207,12 @@ def test_the_expert_rebuilds_a_toppled_tower():
         assert toppled and terminated and info["stacked"] == 2
     finally:
         env.close()
+
+
+def test_the_demonstrations_take_the_stack_variant_without_its_training_preset():
+    config = parse_config(DemoConfig, "", ["--variant", "stack", "--order", "nearest"])
+    assert (config.variant, config.cubes, config.order) == ("stack", 3, "nearest")
+    assert not hasattr(config, "iterations")
 
 
 def test_cubes_without_the_stack_variant_and_a_criterion_under_it_are_refused():
