@@ -23,11 +23,14 @@ existed only where the cube is inside the success radius and held, or has the fi
 under the default criterion, "near", an episode has ended there. A "near" episode meets the radius
 only at its start, with a cube drawn inside it (--obj-range above 0.15): lying on the table away
 from the fingers, where the expert opens them and rises, as it always did.
+
+The stack variant's expert (`StackExpert`) runs this FSM on the cube its env names in `info`
+(franka_pick/stack.py), with a tower's precision onto a cube, and adds two moves of its own.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
@@ -35,6 +38,7 @@ import numpy as np
 
 from franka_pick.env import MAX_EE_STEP
 from franka_pick.scene import OBJECT_SIZE
+from franka_pick.stack import DISTANCE_THRESHOLD, LEVEL_TOLERANCE, STACK_TOLERANCE, level_height
 
 
 class Phase(Enum):
@@ -155,3 +159,70 @@ class FSMExpert:
         offset = float(np.linalg.norm(destination[:2] - current[:2]))
         lift = min(height, self.descent_slope * max(0.0, offset - align))
         return np.array([destination[0], destination[1], destination[2] + lift])
+
+
+class StackPhase(Enum):
+    """What the stack expert does around the pick expert's phases."""
+
+    CLEAR_TOWER = "clear_tower"  # rise off the tower before going for the next cube
+    LIFT = "lift"  # lift the cube in the fingers clear of the others before carrying it
+
+
+@dataclass(frozen=True)
+class StackExpert:
+    """The pick FSM on the cube `info` names, with a tower's precision, and two moves of its own.
+
+    Args:
+        pick: the pick-and-place FSM, tuned to put a cube within STACK_TOLERANCE of its spot.
+        clearance: how far above the tallest cube (other than the one held) a carried cube, or
+            the fingers leaving the tower, keep their lowest point before moving sideways (m).
+        tower_radius: horizontal distance from the tower within which the fingers rise before
+            going elsewhere (m).
+    """
+
+    pick: FSMExpert = field(default_factory=lambda: FSMExpert(distance_threshold=DISTANCE_THRESHOLD))
+    stack: FSMExpert = field(
+        default_factory=lambda: FSMExpert(
+            distance_threshold=STACK_TOLERANCE,
+            place_tolerance=0.008,
+            slow_radius=0.05,
+            place_align_tolerance=0.005,
+            open_width=0.075,
+        )
+    )
+    clearance: float = 0.015
+    tower_radius: float = 0.06
+
+    def fsm(self, info: dict[str, Any]) -> FSMExpert:
+        """The FSM for this move: the precise one onto a cube, the pick one onto the square or back to a start."""
+        onto_cube = not info["clearing"] and info["goal"][2] > level_height(0) + LEVEL_TOLERANCE
+        return self.stack if onto_cube else self.pick
+
+    def phase(self, info: dict[str, Any]) -> Phase | StackPhase:
+        """The phase at the state described by `info`."""
+        return self._own_phase(info) or self.fsm(info).phase(info)
+
+    def __call__(self, info: dict[str, Any]) -> np.ndarray:
+        """The action (dx, dy, dz, gripper) at the state described by `info` (float32, shape (4,))."""
+        own = self._own_phase(info)
+        if own is None:
+            return self.fsm(info)(info)
+        gripper = -1.0 if own is StackPhase.LIFT else 1.0  # keep the cube, or keep the fingers open
+        return np.array([0.0, 0.0, self.pick.max_speed, gripper], dtype=np.float32)
+
+    def _own_phase(self, info: dict[str, Any]) -> StackPhase | None:
+        ee, cube = np.asarray(info["ee"], dtype=np.float64), int(info["cube"])
+        cubes = np.asarray(info["cubes"], dtype=np.float64)
+        others = np.delete(cubes, cube, axis=0)
+        top = max((c[2] + OBJECT_SIZE / 2 for c in others), default=0.0)
+        pick_phase = self.fsm(info).phase(info)
+        far = np.linalg.norm(np.asarray(info["object"])[:2] - np.asarray(info["goal"])[:2]) > self.tower_radius
+        if pick_phase is Phase.MOVE_TO_GOAL and far and info["object"][2] - OBJECT_SIZE / 2 < top + self.clearance:
+            return StackPhase.LIFT
+        if pick_phase is Phase.MOVE_TO_OBJECT and info["tower"] and not info["grasp"]:
+            tower = cubes[info["tower"][-1]]
+            beside = np.linalg.norm(ee[:2] - tower[:2]) < self.tower_radius
+            going_elsewhere = np.linalg.norm(ee[:2] - np.asarray(info["object"])[:2]) > self.tower_radius
+            if beside and going_elsewhere and ee[2] < tower[2] + OBJECT_SIZE / 2 + self.clearance + MAX_EE_STEP:
+                return StackPhase.CLEAR_TOWER
+        return None

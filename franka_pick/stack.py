@@ -19,23 +19,21 @@ policy's image, so which cube comes next, and which are already stacked, can be 
 - otherwise the loose cube nearest the fingers is.
 
 `info` carries that cube as "object" and where it goes as "goal", so the pick expert's phases
-(common to both variants: franka_pick/expert.py) carry it; `StackExpert` adds what a tower needs
-around them: rise off the tower before the next cube, and lift a cube clear of the others before
-carrying it.
+(common to both variants: franka_pick/expert.py) carry it; `StackExpert`, there too, adds what a
+tower needs around them: rise off the tower before the next cube, and lift a cube clear of the
+others before carrying it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from enum import Enum
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 
 from common.image import to_grayscale
-from franka_pick.env import MAX_EE_STEP, PLACED_MAX_SPEED, PLACED_MIN_FINGERS, PLACED_STEPS, Camera, FrankaPickEnv
-from franka_pick.expert import FSMExpert, Phase
+from franka_pick.env import PLACED_MAX_SPEED, PLACED_MIN_FINGERS, PLACED_STEPS, Camera, FrankaPickEnv
 from franka_pick.scene import DEFAULT_GOAL, GOAL_RGBA, OBJECT_SIZE, Task, p
 
 MAX_CUBES = 3
@@ -188,7 +186,13 @@ def next_move(
         return Move(held, starts[held].copy(), True)  # out of turn: back to its start
     if k == len(cubes):  # built: the top cube, where it stands
         return Move(built[-1], spot(k - 1), False)
-    target = spot(k)
+    return _next_loose(cubes, starts, built, spot(k), order, goal if fingers is None else fingers)
+
+
+def _next_loose(
+    cubes: np.ndarray, starts: np.ndarray, built: list[int], target: np.ndarray, order: str, fingers: np.ndarray
+) -> Move:
+    """With no cube in the fingers and the tower `built` short of complete: the loose cube to move first."""
     loose = [j for j in range(len(cubes)) if j not in built]
     in_the_way = [
         j
@@ -197,13 +201,12 @@ def next_move(
     ]
     if order == "shade":
         for j in in_the_way:
-            if j > k:
+            if j > len(built):
                 return Move(j, starts[j].copy(), True)
-        return Move(k, target, False)
+        return Move(len(built), target, False)
     # Nearest: a cube where the next one goes is the next one; else the loose cube nearest the fingers.
-    reach = np.asarray(fingers if fingers is not None else goal, dtype=np.float64)
-    nearest = min(in_the_way or loose, key=lambda j: float(np.linalg.norm(cubes[j] - reach)))
-    return Move(nearest, target, False)
+    reach = np.asarray(fingers, dtype=np.float64)
+    return Move(min(in_the_way or loose, key=lambda j: float(np.linalg.norm(cubes[j] - reach))), target, False)
 
 
 class StackScene(Task):
@@ -376,70 +379,3 @@ class FrankaStackEnv(FrankaPickEnv):
             "stacked": len(built),
             "tower": built,
         }
-
-
-class StackPhase(Enum):
-    """What the stack expert does around the pick expert's phases."""
-
-    CLEAR_TOWER = "clear_tower"  # rise off the tower before going for the next cube
-    LIFT = "lift"  # lift the cube in the fingers clear of the others before carrying it
-
-
-@dataclass(frozen=True)
-class StackExpert:
-    """The pick FSM on the cube `info` names, with a tower's precision, and two moves of its own.
-
-    Args:
-        pick: the pick-and-place FSM, tuned to put a cube within STACK_TOLERANCE of its spot.
-        clearance: how far above the tallest cube (other than the one held) a carried cube, or
-            the fingers leaving the tower, keep their lowest point before moving sideways (m).
-        tower_radius: horizontal distance from the tower within which the fingers rise before
-            going elsewhere (m).
-    """
-
-    pick: FSMExpert = field(default_factory=lambda: FSMExpert(distance_threshold=DISTANCE_THRESHOLD))
-    stack: FSMExpert = field(
-        default_factory=lambda: FSMExpert(
-            distance_threshold=STACK_TOLERANCE,
-            place_tolerance=0.008,
-            slow_radius=0.05,
-            place_align_tolerance=0.005,
-            open_width=0.075,
-        )
-    )
-    clearance: float = 0.015
-    tower_radius: float = 0.06
-
-    def fsm(self, info: dict[str, Any]) -> FSMExpert:
-        """The FSM for this move: the precise one onto a cube, the pick one onto the square or back to a start."""
-        onto_cube = not info["clearing"] and info["goal"][2] > level_height(0) + LEVEL_TOLERANCE
-        return self.stack if onto_cube else self.pick
-
-    def phase(self, info: dict[str, Any]) -> Phase | StackPhase:
-        """The phase at the state described by `info`."""
-        return self._own_phase(info) or self.fsm(info).phase(info)
-
-    def __call__(self, info: dict[str, Any]) -> np.ndarray:
-        """The action (dx, dy, dz, gripper) at the state described by `info` (float32, shape (4,))."""
-        own = self._own_phase(info)
-        if own is None:
-            return self.fsm(info)(info)
-        gripper = -1.0 if own is StackPhase.LIFT else 1.0  # keep the cube, or keep the fingers open
-        return np.array([0.0, 0.0, self.pick.max_speed, gripper], dtype=np.float32)
-
-    def _own_phase(self, info: dict[str, Any]) -> StackPhase | None:
-        ee, cube = np.asarray(info["ee"], dtype=np.float64), int(info["cube"])
-        cubes = np.asarray(info["cubes"], dtype=np.float64)
-        others = np.delete(cubes, cube, axis=0)
-        top = max((c[2] + OBJECT_SIZE / 2 for c in others), default=0.0)
-        pick_phase = self.fsm(info).phase(info)
-        far = np.linalg.norm(np.asarray(info["object"])[:2] - np.asarray(info["goal"])[:2]) > self.tower_radius
-        if pick_phase is Phase.MOVE_TO_GOAL and far and info["object"][2] - OBJECT_SIZE / 2 < top + self.clearance:
-            return StackPhase.LIFT
-        if pick_phase is Phase.MOVE_TO_OBJECT and info["tower"] and not info["grasp"]:
-            tower = cubes[info["tower"][-1]]
-            beside = np.linalg.norm(ee[:2] - tower[:2]) < self.tower_radius
-            going_elsewhere = np.linalg.norm(ee[:2] - np.asarray(info["object"])[:2]) > self.tower_radius
-            if beside and going_elsewhere and ee[2] < tower[2] + OBJECT_SIZE / 2 + self.clearance + MAX_EE_STEP:
-                return StackPhase.CLEAR_TOWER
-        return None

@@ -13,11 +13,11 @@ import numpy as np
 from common.human import Controls, Teaching
 from common.task import Episode, Task
 from franka_pick.env import PLACED_HEIGHT_TOLERANCE, FrankaPickEnv
-from franka_pick.expert import FSMExpert
+from franka_pick.expert import FSMExpert, StackExpert
 from franka_pick.model import build_policy
 from franka_pick.scene import OBJECT_SIZE
 from franka_pick.scene import VARIANTS as PICK_VARIANTS
-from franka_pick.stack import FrankaStackEnv, StackExpert
+from franka_pick.stack import FrankaStackEnv
 
 VARIANTS = (*PICK_VARIANTS, "stack")
 
