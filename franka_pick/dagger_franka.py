@@ -29,8 +29,8 @@ from common.dagger import dagger_main
 from common.settings import DaggerConfig, TaskKwargs
 from franka_pick.env import MAX_STEPS, SUCCESS_MODES
 from franka_pick.scene import GOAL_MODES
-from franka_pick.stack import MAX_CUBES, ORDERS, STACK_TRAINING, VIEWS
-from franka_pick.task import STACK_ONLY, TASK, VARIANTS, stack_settings
+from franka_pick.stack import MAX_CUBES, ORDERS, STACK_TOLERANCE, STACK_TRAINING, VIEWS
+from franka_pick.task import STACK_ONLY, TASK, VARIANTS, stack_expert_settings, stack_settings
 
 
 @dataclass
@@ -79,6 +79,10 @@ class Config(DaggerConfig):
         "nearest (the loose cube nearest the fingers, any cube at any level)",
         choices=ORDERS,
     )
+    stack_align: float = arg(
+        0.005, "--variant stack: the expert lowers a cube onto another only once within this of its spot (metres)"
+    )
+    stack_release: float = arg(0.008, "--variant stack: and lets go of it only within this (metres)")
     goal_mode: str = arg(
         "fixed",
         "fixed: the goal at (0.2, 0); random: a new goal on the table each episode (pick only)",
@@ -102,6 +106,7 @@ class Config(DaggerConfig):
         if self.distance_threshold <= 0:
             raise ValueError(f"--distance-threshold must be positive, got {self.distance_threshold}")
         check_range(self, 1, MAX_CUBES, "cubes")
+        check_range(self, 0.001, STACK_TOLERANCE, "stack_align", "stack_release")
 
     def ineffective_settings(self) -> dict[str, str]:
         """DaggerConfig's, and the variant's: --cubes is the stack's, which has a criterion of its own."""
@@ -113,8 +118,8 @@ class Config(DaggerConfig):
         return ineffective
 
     def task_kwargs(self) -> TaskKwargs:
-        """The env's image size, start range, success radius and criterion, variant, goal mode; the CNN's image size
-        and, for the stack's views, its input channels."""
+        """The env's image size, start range, success radius and criterion, variant, goal mode; the stack expert's
+        tolerances; the CNN's image size and, for the stack's views, its input channels."""
         env = {
             "image_size": self.image_size,
             "obj_range": self.obj_range,
@@ -125,7 +130,8 @@ class Config(DaggerConfig):
             **stack_settings(self),
         }
         views = {"in_channels": VIEWS} if self.variant == "stack" else {}
-        return TaskKwargs(env=env, expert={}, policy={"image_size": self.image_size, **views, **self.head_kwargs()})
+        policy = {"image_size": self.image_size, **views, **self.head_kwargs()}
+        return TaskKwargs(env=env, expert=stack_expert_settings(self), policy=policy)
 
 
 def main() -> None:

@@ -26,7 +26,7 @@ from common.cli import new_default
 from common.replay import DemoConfig, demo_main
 from franka_pick.dagger_franka import Config as TrainConfig
 from franka_pick.replay import Config as ReplayConfig
-from franka_pick.task import STACK_ONLY, TASK, stack_settings
+from franka_pick.task import STACK_ONLY, TASK, stack_expert_settings, stack_settings
 
 
 @dataclass
@@ -39,6 +39,8 @@ class Config(DemoConfig):
     success: str = new_default(TrainConfig, "success", "near")
     cubes: int = new_default(TrainConfig, "cubes", 3)
     order: str = new_default(TrainConfig, "order", "shade")
+    stack_align: float = new_default(TrainConfig, "stack_align", 0.005)
+    stack_release: float = new_default(TrainConfig, "stack_release", 0.008)
     push: float = new_default(ReplayConfig, "push", 0.0)
 
     def ineffective_settings(self) -> dict[str, str]:
@@ -57,6 +59,9 @@ class Config(DemoConfig):
             "push": self.push,
             **stack_settings(self),
         }
+
+    def expert_kwargs(self) -> dict[str, Any]:
+        return stack_expert_settings(self)
 
 
 def main() -> None:

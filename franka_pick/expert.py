@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -173,7 +174,10 @@ class StackExpert:
     """The pick FSM on the cube `info` names, with a tower's precision, and two moves of its own.
 
     Args:
-        pick: the pick-and-place FSM, tuned to put a cube within STACK_TOLERANCE of its spot.
+        pick: the pick-and-place FSM onto the square, or back to a start.
+        align_tolerance, release_tolerance: onto a cube, the cube in the fingers is lowered only once
+            its centre is within `align_tolerance` of its spot horizontally, and let go within
+            `release_tolerance` (m); the tower counts it within STACK_TOLERANCE.
         clearance: how far above the tallest cube (other than the one held) a carried cube, or
             the fingers leaving the tower, keep their lowest point before moving sideways (m).
         tower_radius: horizontal distance from the tower within which the fingers rise before
@@ -181,17 +185,21 @@ class StackExpert:
     """
 
     pick: FSMExpert = field(default_factory=lambda: FSMExpert(distance_threshold=DISTANCE_THRESHOLD))
-    stack: FSMExpert = field(
-        default_factory=lambda: FSMExpert(
-            distance_threshold=STACK_TOLERANCE,
-            place_tolerance=0.008,
-            slow_radius=0.05,
-            place_align_tolerance=0.005,
-            open_width=0.075,
-        )
-    )
+    align_tolerance: float = 0.005
+    release_tolerance: float = 0.008
     clearance: float = 0.015
     tower_radius: float = 0.06
+
+    @cached_property
+    def stack(self) -> FSMExpert:
+        """The pick FSM with a tower's precision, for putting a cube on a cube."""
+        return FSMExpert(
+            distance_threshold=STACK_TOLERANCE,
+            place_tolerance=self.release_tolerance,
+            slow_radius=0.05,
+            place_align_tolerance=self.align_tolerance,
+            open_width=0.075,
+        )
 
     def fsm(self, info: dict[str, Any]) -> FSMExpert:
         """The FSM for this move: the precise one onto a cube, the pick one onto the square or back to a start."""

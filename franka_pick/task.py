@@ -43,7 +43,14 @@ def stack_settings(config: Any) -> dict[str, Any]:
     return {"cubes": config.cubes, "order": config.order} if config.variant == "stack" else {}
 
 
-STACK_ONLY = {"cubes": "is for --variant stack", "order": "is for --variant stack"}
+def stack_expert_settings(config: Any) -> dict[str, Any]:
+    """The expert keyword arguments of a config's stack settings (--stack-align, --stack-release)."""
+    if config.variant != "stack":
+        return {}
+    return {"align_tolerance": config.stack_align, "release_tolerance": config.stack_release}
+
+
+STACK_ONLY = {name: "is for --variant stack" for name in ("cubes", "order", "stack_align", "stack_release")}
 """What a config's ineffective_settings says of the stack's settings under another variant."""
 
 

@@ -210,9 +210,11 @@ def test_the_expert_rebuilds_a_toppled_tower(order):
 
 
 def test_the_demonstrations_take_the_stack_variant_without_its_training_preset():
-    config = parse_config(DemoConfig, "", ["--variant", "stack", "--order", "nearest"])
+    config = parse_config(DemoConfig, "", ["--variant", "stack", "--order", "nearest", "--stack-align", "0.01"])
     assert (config.variant, config.cubes, config.order) == ("stack", 3, "nearest")
     assert not hasattr(config, "iterations")
+    expert = TASK.make_expert(make_env(**config.env_kwargs()), **config.expert_kwargs())
+    assert (expert.stack.place_align_tolerance, expert.stack.place_tolerance) == (0.01, 0.008)
 
 
 def test_cubes_without_the_stack_variant_and_a_criterion_under_it_are_refused():
@@ -224,6 +226,8 @@ def test_cubes_without_the_stack_variant_and_a_criterion_under_it_are_refused():
     for args, message in (
         (["--cubes", "2"], "--cubes is for --variant stack"),
         (["--order", "nearest"], "--order is for --variant stack"),
+        (["--stack-release", "0.01"], "--stack-release is for --variant stack"),
+        (["--variant", "stack", "--stack-align", "0.02"], "--stack-align must be in"),
         (["--variant", "stack", "--success", "placed"], "--success has no effect with --variant stack"),
         (["--variant", "stack", "--cubes", "0"], "--cubes must be in [1, 3]"),
     ):
