@@ -29,7 +29,7 @@ from common.dagger import dagger_main
 from common.settings import DaggerConfig, TaskKwargs
 from franka_pick.env import MAX_STEPS, SUCCESS_MODES
 from franka_pick.scene import GOAL_MODES
-from franka_pick.stack import MAX_CUBES, ORDERS, STACK_TOLERANCE, STACK_TRAINING, VIEWS
+from franka_pick.stack import MAX_CUBES, ORDERS, SECOND_CAMERAS, STACK_TOLERANCE, STACK_TRAINING, VIEWS
 from franka_pick.task import STACK_ONLY, TASK, VARIANTS, stack_expert_settings, stack_settings
 
 
@@ -78,6 +78,12 @@ class Config(DaggerConfig):
         "--variant stack: which cube goes next: shade (cube k on cube k - 1, in the order of their shades) or "
         "nearest (the loose cube nearest the fingers, any cube at any level)",
         choices=ORDERS,
+    )
+    second_camera: str = arg(
+        "beyond",
+        "--variant stack: the second camera: beyond (the pick variant's, beyond the goal, the whole table) or tower "
+        "(close on the tower, from beyond the goal and its side)",
+        choices=tuple(SECOND_CAMERAS),
     )
     stack_align: float = arg(
         0.005, "--variant stack: the expert lowers a cube onto another only once within this of its spot (metres)"

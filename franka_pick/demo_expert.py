@@ -39,6 +39,7 @@ class Config(DemoConfig):
     success: str = new_default(TrainConfig, "success", "near")
     cubes: int = new_default(TrainConfig, "cubes", 3)
     order: str = new_default(TrainConfig, "order", "shade")
+    second_camera: str = new_default(TrainConfig, "second_camera", "beyond")
     stack_align: float = new_default(TrainConfig, "stack_align", 0.005)
     stack_release: float = new_default(TrainConfig, "stack_release", 0.008)
     push: float = new_default(ReplayConfig, "push", 0.0)

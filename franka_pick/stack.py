@@ -65,6 +65,11 @@ CUBE_RGBA = ((0.1, 0.9, 0.1, 1.0), (0.15, 0.15, 0.75, 1.0), (0.95, 0.85, 0.2, 1.
 # they are around it.
 STACK_CAMERA = Camera(target=(0.08, 0.0, 0.06), distance=0.55, yaw=0.0, pitch=-35.0, fov=45.0)
 SECOND_CAMERA = Camera()
+# --second-camera tower: from beyond the goal and to its side, close on the tower, so that a cube
+# held over the tower and the one below it show their offset along x and y at twice the beyond
+# camera's pixels per centimetre; the loose cubes are left to the side view and the hand's.
+TOWER_CAMERA = Camera(target=(0.19, 0.0, 0.09), distance=0.4, yaw=70.0, pitch=-30.0, fov=30.0)
+SECOND_CAMERAS = {"beyond": SECOND_CAMERA, "tower": TOWER_CAMERA}
 STACK_VIEWS = ("policy", "second", "wrist")  # FrankaStackEnv's cameras, in the observation's order
 VIEWS = len(STACK_VIEWS)
 # Episode limits by the number of cubes: at least twice the 95th percentile of the expert's
@@ -297,20 +302,30 @@ class FrankaStackEnv(FrankaPickEnv):
     Args:
         cubes: how many cubes, 1 to MAX_CUBES.
         order: which cube goes next, one of ORDERS (the module's docstring).
+        second_camera: the second view's camera, a key of SECOND_CAMERAS.
         max_steps: steps before the episode is truncated; None: MAX_STEPS of the number of cubes.
         kwargs: FrankaPickEnv's image_size, obj_range, distance_threshold, render_mode, render_size,
             camera (by default STACK_CAMERA), render_view and push.
     """
 
-    def __init__(self, cubes: int = 3, order: str = "shade", max_steps: int | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        cubes: int = 3,
+        order: str = "shade",
+        second_camera: str = "beyond",
+        max_steps: int | None = None,
+        **kwargs: Any,
+    ) -> None:
         if not 1 <= cubes <= MAX_CUBES:
             raise ValueError(f"cubes must be in [1, {MAX_CUBES}], got {cubes}")
         if order not in ORDERS:
             raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
+        if second_camera not in SECOND_CAMERAS:
+            raise ValueError(f"second_camera must be one of {tuple(SECOND_CAMERAS)}, got {second_camera!r}")
         self.cubes, self.order = int(cubes), order
         kwargs.setdefault("camera", STACK_CAMERA)
         super().__init__(max_steps=MAX_STEPS[self.cubes] if max_steps is None else max_steps, **kwargs)
-        second = SECOND_CAMERA
+        second = SECOND_CAMERAS[second_camera]
         self._views["second"] = (second.view_matrix(), second.projection_matrix(), second.light_direction())
         self.wrist = WRIST_CAMERA
         self.observation_space = gym.spaces.Box(0, 255, (VIEWS, self.image_size, self.image_size), np.uint8)

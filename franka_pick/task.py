@@ -22,25 +22,29 @@ from franka_pick.stack import FrankaStackEnv
 VARIANTS = (*PICK_VARIANTS, "stack")
 
 
-def make_env(variant: str = "pick", cubes: int | None = None, order: str | None = None, **kwargs: Any) -> FrankaPickEnv:
-    """The env of a variant: FrankaPickEnv, or FrankaStackEnv with `cubes` cubes (3 by default) for "stack".
+def make_env(variant: str = "pick", **kwargs: Any) -> FrankaPickEnv:
+    """The env of a variant: FrankaPickEnv, or FrankaStackEnv for "stack".
 
     Args:
         variant: one of VARIANTS.
-        cubes, order: the stack variant's number of cubes and which goes next ("shade" by default); the other
-            variants take neither.
-        kwargs: FrankaPickEnv's other settings.
+        kwargs: FrankaPickEnv's settings, and for the stack FrankaStackEnv's own (STACK_ENV_SETTINGS), which
+            the other variants refuse.
     """
     if variant == "stack":
-        return FrankaStackEnv(cubes=3 if cubes is None else cubes, order=order or "shade", **kwargs)
-    if cubes is not None or order is not None:
-        raise ValueError(f"cubes and order are for the stack variant, not {variant!r}")
+        return FrankaStackEnv(**kwargs)
+    if stack_only := sorted(STACK_ENV_SETTINGS & set(kwargs)):
+        raise ValueError(f"{', '.join(stack_only)}: for the stack variant, not {variant!r}")
     return FrankaPickEnv(variant=variant, **kwargs)
 
 
+STACK_ENV_SETTINGS = {"cubes", "order", "second_camera"}
+"""FrankaStackEnv's keyword arguments beyond FrankaPickEnv's: the configs' fields of those names."""
+
+
 def stack_settings(config: Any) -> dict[str, Any]:
-    """The env keyword arguments of a config's stack settings (--cubes, --order), none for another variant."""
-    return {"cubes": config.cubes, "order": config.order} if config.variant == "stack" else {}
+    """The env keyword arguments of a config's stack settings (--cubes, --order, --second-camera), none for
+    another variant."""
+    return {name: getattr(config, name) for name in sorted(STACK_ENV_SETTINGS)} if config.variant == "stack" else {}
 
 
 def stack_expert_settings(config: Any) -> dict[str, Any]:
@@ -50,7 +54,7 @@ def stack_expert_settings(config: Any) -> dict[str, Any]:
     return {"align_tolerance": config.stack_align, "release_tolerance": config.stack_release}
 
 
-STACK_ONLY = {name: "is for --variant stack" for name in ("cubes", "order", "stack_align", "stack_release")}
+STACK_ONLY = {name: "is for --variant stack" for name in (*STACK_ENV_SETTINGS, "stack_align", "stack_release")}
 """What a config's ineffective_settings says of the stack's settings under another variant."""
 
 

@@ -219,14 +219,15 @@ def test_the_demonstrations_take_the_stack_variant_without_its_training_preset()
 
 def test_cubes_without_the_stack_variant_and_a_criterion_under_it_are_refused():
     assert isinstance(make_env(variant="stack", cubes=1, image_size=16), FrankaStackEnv)
-    with pytest.raises(ValueError, match="cubes and order are for the stack variant"):
-        make_env(variant="pick", cubes=2)
+    with pytest.raises(ValueError, match="cubes, order: for the stack variant, not 'pick'"):
+        make_env(variant="pick", cubes=2, order="shade")
     with pytest.raises(ValueError, match="cubes must be in"):
         make_env(variant="stack", cubes=4)
     for args, message in (
         (["--cubes", "2"], "--cubes is for --variant stack"),
         (["--order", "nearest"], "--order is for --variant stack"),
         (["--stack-release", "0.01"], "--stack-release is for --variant stack"),
+        (["--second-camera", "tower"], "--second-camera is for --variant stack"),
         (["--variant", "stack", "--stack-align", "0.02"], "--stack-align must be in"),
         (["--variant", "stack", "--success", "placed"], "--success has no effect with --variant stack"),
         (["--variant", "stack", "--cubes", "0"], "--cubes must be in [1, 3]"),
@@ -262,3 +263,13 @@ def test_a_killed_stack_run_resumes_to_the_uninterrupted_result(tmp_path):
     resumed = load_checkpoint(tmp_path / "killed/m/model_3.pth", "franka_pick")
     assert whole["env"]["variant"] == "stack" and whole["env"]["cubes"] == 2
     assert all(torch.equal(whole["state_dict"][k], resumed["state_dict"][k]) for k in whole["state_dict"])
+
+
+def test_the_tower_camera_changes_the_second_view_alone():
+    images = {}
+    for camera in ("beyond", "tower"):
+        env = make_env(variant="stack", cubes=2, second_camera=camera, image_size=16)
+        images[camera], _ = env.reset(seed=0)
+        env.close()
+    same = [np.array_equal(a, b) for a, b in zip(images["beyond"], images["tower"], strict=True)]
+    assert same == [view != "second" for view in STACK_VIEWS]
