@@ -29,6 +29,7 @@ follows by nature), so that the oracle's effort is counted as a person's would b
 from __future__ import annotations
 
 import bisect
+from collections import deque
 from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
@@ -88,34 +89,55 @@ def action_distance(a: np.ndarray, b: np.ndarray, bound: np.ndarray) -> float:
 
 
 class DistanceGate:
-    """The expert takes over for `hold` steps whenever the proposed action is farther than `threshold`.
+    """The expert takes over for `hold` steps whenever the proposed action is farther than `threshold`,
+    or, with a drift limit, whenever the proposed actions of the last `window` steps add up to more than
+    `drift` away from the expert's.
 
     Under blend mixing the proposed action is beta a* + (1 - beta) a_hat, so the distance is
     (1 - beta) times the student's own: a mostly-expert mixture needs a larger error to fire.
     Under switch mixing it is the student's own distance on the steps the student drew, and 0
     on the expert's.
 
+    The drift limit catches a student whose every step errs by less than `threshold` the same
+    way, as one that hovers over a spot it never reaches: summed, its errors are where it is
+    going astray. A person watching would take over there, long before its episode runs out.
+
     Args:
         threshold: in units of the action bound (see action_distance), > 0.
         hold: steps the expert keeps acting once the gate fires, the firing step included.
         bound: the action space's upper bound per component.
+        drift: the largest summed difference of one component over `window` steps the student drives in
+            a row, in units of its bound (see action_distance); 0: no drift limit.
+        window: how many of the student's last steps the drift sums.
     """
 
-    def __init__(self, threshold: float, hold: int, bound: np.ndarray) -> None:
+    def __init__(self, threshold: float, hold: int, bound: np.ndarray, drift: float = 0.0, window: int = 1) -> None:
         self.threshold, self.hold, self.bound = threshold, hold, np.asarray(bound, dtype=np.float64)
+        self.drift, self.window = drift, window
         self.left = 0  # steps of the current takeover still to come
+        self.errors: deque[np.ndarray] = deque(maxlen=window)  # the student's last differences from the expert
 
     def reset(self, seed: int) -> None:
         self.left = 0
+        self.errors.clear()
 
     def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
-        fires = self.left == 0 and action_distance(proposed, expert_action, self.bound) > self.threshold
+        fires = self.left == 0 and (
+            action_distance(proposed, expert_action, self.bound) > self.threshold or self._drifts(proposed, expert_action)
+        )
         if fires:
             self.left = self.hold
+            self.errors.clear()
         if self.left > 0:
             self.left -= 1
             return Turn(expert_acts=True, labelled=True, takes_over=fires)
         return Turn(expert_acts=False, labelled=True)
+
+    def _drifts(self, proposed: np.ndarray, expert_action: np.ndarray) -> bool:
+        if not self.drift:
+            return False
+        self.errors.append(np.asarray(proposed, dtype=np.float64) - expert_action)
+        return len(self.errors) == self.window and action_distance(sum(self.errors), 0.0, self.bound) > self.drift
 
 
 class RollIn:
@@ -252,7 +274,9 @@ def make_gate(settings: CollectionSettings, bound: np.ndarray, robot: RobotGate 
     if robot is not None:
         gate = robot
     elif settings.gate_threshold:
-        gate = DistanceGate(settings.gate_threshold, settings.gate_hold, bound)
+        gate = DistanceGate(
+            settings.gate_threshold, settings.gate_hold, bound, drift=settings.gate_drift, window=settings.gate_window
+        )
     if settings.rollin_steps:
         gate = RollIn(gate, settings.rollin_steps, settings.rollin_labels)
     return ExpertStepsOnly(gate) if settings.labels == "expert" else gate

@@ -72,6 +72,14 @@ class CollectionSettings:
         "than this in some component, in units of that component's bound (0: off; see common/collection.py)",
     )
     gate_hold: int = arg(5, "gated expert: steps the expert keeps acting once it takes over")
+    gate_drift: float = arg(
+        0.0,
+        "gated expert: the expert also takes over when the actions of the last --gate-window steps the student "
+        "drove add up to more than this away from the expert's in some component, in units of its bound: a "
+        "student that errs a little the same way step after step, as one hovering over a spot it never reaches "
+        "(0: off; see common/gates.py)",
+    )
+    gate_window: int = arg(10, "gated expert: the student's steps that --gate-drift sums")
     rollin_steps: int = arg(
         0, "expert roll-in: the expert drives each collection episode's first 0..N steps, N drawn per episode (0: off)"
     )
@@ -116,7 +124,8 @@ class CollectionSettings:
         """Raise ValueError naming the flag of a setting out of range, or of schemes that exclude each other."""
         check_range(self, 0, 1, "explore_noise")
         check_range(self, 0, 2, "gate_threshold")
-        check_range(self, 1, 10_000, "gate_hold")
+        check_range(self, 1, 10_000, "gate_hold", "gate_window")
+        check_range(self, 0, 1000, "gate_drift")
         check_range(self, 0, 10_000, "rollin_steps")
         check_range(self, 0, 0.9, "ask_rate")
         check_range(self, 0, 1000, "fps")
@@ -129,6 +138,11 @@ class CollectionSettings:
             raise ValueError(f"--expert {self.expert} is its own gate: it excludes --gate-threshold and --rollin-steps")
         if self.ask_rate and self.gate_threshold != fields["gate_threshold"].default:
             raise ValueError("--ask-rate is the robot's gate: it excludes --gate-threshold")
+        if self.gate_drift and (not self.gate_threshold or self.ask_rate or self.expert != "privileged"):
+            raise ValueError(
+                "--gate-drift adds to the privileged expert's distance gate: it needs --gate-threshold and excludes "
+                "--ask-rate and a person's gate"
+            )
 
 
 @dataclass
@@ -263,6 +277,8 @@ class DaggerConfig(CollectionSettings):
             ineffective["lr_warmup"] = "has no effect under --lr-schedule constant"
         if not (self.gate_threshold or self.ask_rate):
             ineffective["gate_hold"] = "has no effect without a gate (--gate-threshold or --ask-rate)"
+        if not self.gate_drift:
+            ineffective["gate_window"] = "has no effect without --gate-drift"
         if not self.rollin_steps:
             ineffective["rollin_labels"] = "has no effect without a roll-in (--rollin-steps)"
         if self.expert == "privileged" and not self.expert_takes_turns():
@@ -272,7 +288,7 @@ class DaggerConfig(CollectionSettings):
         if self.beta_base == 1:  # beta is 1 at every iteration, under every schedule: the expert always acts
             never = "has no effect when beta is 1 at every iteration (--beta-base 1): the expert always acts"
             # A gate turned off (0) is what behaviour cloning means on a task whose default has one.
-            gate = ("gate_threshold", "gate_hold") if self.gate_threshold else ()
+            gate = ("gate_threshold", "gate_hold", "gate_drift", "gate_window") if self.gate_threshold else ()
             rollin = ("rollin_steps",) if self.rollin_labels else ()
             for name in ("mixing", "labels", "takeover_share", *gate, *rollin):
                 ineffective.setdefault(name, never)

@@ -41,6 +41,35 @@ def test_the_gate_fires_only_past_the_threshold_and_holds_the_expert_for_its_ste
     assert gate(expert, expert).expert_acts is False, "a new episode starts with the mixture"
 
 
+def test_the_drift_limit_fires_on_small_errors_that_add_up_the_same_way_and_not_on_errors_that_cancel():
+    expert = np.zeros(2)
+    small, back = np.array([0.3, 0.0]), np.array([-0.3, 0.0])  # each well under the threshold of 0.5
+    gate = DistanceGate(threshold=0.5, hold=2, bound=BOUND, drift=1.0, window=4)
+    gate.reset(0)
+    assert [gate(small, expert).expert_acts for _ in range(3)] == [False] * 3, "0.9 over the first 3 steps"
+    assert gate(small, expert) == Turn(expert_acts=True, labelled=True, takes_over=True), "1.2 over 4 steps"
+    assert gate(small, expert).expert_acts is True, "held for its 2 steps"
+    assert [gate(small, expert).expert_acts for _ in range(3)] == [False] * 3, "a takeover starts a new window"
+    gate.reset(1)
+    assert not any(gate(step, expert).expert_acts for step in [small, back] * 20), "errors that cancel never drift"
+    undrifted = DistanceGate(threshold=0.5, hold=2, bound=BOUND)
+    undrifted.reset(0)
+    assert not any(undrifted(small, expert).expert_acts for _ in range(40)), "without a drift limit, as before"
+
+
+def test_the_drift_limit_needs_the_distance_gate():
+    from franka_pick.dagger_franka import Config as FrankaConfig
+
+    bound = np.ones(4)
+    gate = make_gate(FrankaConfig(gate_drift=1.0, gate_window=8), bound)
+    assert isinstance(gate, DistanceGate) and (gate.drift, gate.window) == (1.0, 8)
+    for settings in ({"gate_threshold": 0}, {"ask_rate": 0.1, "policy_heads": 2}):
+        with pytest.raises(ValueError, match="--gate-drift adds to the privileged expert's distance gate"):
+            FrankaConfig(gate_drift=1.0, **settings)
+    assert "gate_window" in FrankaConfig().ineffective_settings()
+    assert "gate_window" not in FrankaConfig(gate_drift=1.0).ineffective_settings()
+
+
 @pytest.mark.parametrize("threshold, fires", [(0.3, True), (0.5, False)])
 def test_under_blend_the_gate_sees_the_executed_actions_distance(threshold, fires):
     # The student is off by 0.8 bounds; blended with beta = 0.5, the executed action is off by 0.4.
@@ -177,6 +206,8 @@ def test_an_iteration_that_labels_nothing_stores_an_empty_shard_and_the_run_goes
     [
         ({"gate_threshold": -0.1}, "--gate-threshold"),
         ({"gate_hold": 0}, "--gate-hold"),
+        ({"gate_threshold": 0.5, "gate_drift": -1}, "--gate-drift"),
+        ({"gate_threshold": 0.5, "gate_drift": 1, "gate_window": 0}, "--gate-window"),
         ({"rollin_steps": -1}, "--rollin-steps"),
     ],
 )
