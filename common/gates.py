@@ -122,9 +122,8 @@ class DistanceGate:
         self.errors.clear()
 
     def __call__(self, proposed: np.ndarray, expert_action: np.ndarray) -> Turn:
-        fires = self.left == 0 and (
-            action_distance(proposed, expert_action, self.bound) > self.threshold or self._drifts(proposed, expert_action)
-        )
+        strays = action_distance(proposed, expert_action, self.bound) > self.threshold
+        fires = self.left == 0 and (strays or self._drifts(proposed, expert_action))
         if fires:
             self.left = self.hold
             self.errors.clear()
