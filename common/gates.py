@@ -9,6 +9,8 @@ Two schemes from the literature keep the student's states but still reach every 
 - the gated expert, the oracle form of HG-DAgger (Kelly et al. 2019), SafeDAgger (Zhang & Cho
   2017) and EnsembleDAgger (Menda et al. 2019): when the action about to be executed strays from
   the expert's by more than a threshold, the expert takes over for a few steps, then hands back;
+  with a drift limit, also when the student's last steps, each within the threshold, add up to
+  more than the limit away from the expert's (a student hovering where it should go on);
 - expert roll-in: each episode begins with the expert driving for a random number of steps
   (drawn from the episode's seed), then the mixture drives, so the student's states start from
   anywhere along the expert's path, as in the roll-in of SEARN-style and AggreVaTe-style learners.
