@@ -23,6 +23,7 @@ COMMITTED = [
     (FRANKA, "models/franka_pick/pretrained_sort.pth", 10, 8),
     (FRANKA, "models/franka_pick/pretrained_random_goal.pth", 10, 8),
     (FRANKA, "models/franka_pick/pretrained_place.pth", 10, 8),
+    (FRANKA, "models/franka_pick/pretrained_stack.pth", 10, 3),
 ]
 
 
@@ -43,6 +44,12 @@ def test_random_world_policy_is_stored_with_its_layout_and_architecture():
 def test_random_goal_policy_is_stored_with_a_random_goal():
     _, ckpt = load_policy(ROOT / "models/franka_pick/pretrained_random_goal.pth", FRANKA)
     assert ckpt["env"]["goal_mode"] == "random" and ckpt["config"]["goal_mode"] == "random"
+
+
+def test_stack_policy_is_stored_with_its_tower_and_views():
+    _, ckpt = load_policy(ROOT / "models/franka_pick/pretrained_stack.pth", FRANKA)
+    assert (ckpt["env"]["variant"], ckpt["env"]["cubes"], ckpt["env"]["second_camera"]) == ("stack", 3, "tower")
+    assert ckpt["policy"]["in_channels"] == 3
 
 
 def test_sort_policy_is_stored_with_the_sort_task():

@@ -213,8 +213,10 @@ def test_a_resume_is_refused_naming_any_setting_that_differs_from_the_saved_run(
     saved.open()  # a run stopped during its first iteration: 0 complete
     saved.close()
     demos = _shard(tmp_path / "demo.pkl")
-    shaping = [f.name for f in dataclasses.fields(config) if f.name not in NOT_IDENTIFYING]
-    assert "demos" in shaping and "seed" in shaping
+    # The drift limit adds to a distance gate, which path2d's base has not: --ask-rate needs it off.
+    gateless = {"gate_drift"} if not base.gate_threshold else set()
+    shaping = [f.name for f in dataclasses.fields(config) if f.name not in (*NOT_IDENTIFYING, *gateless)]
+    assert "demos" in shaping and "seed" in shaping and ("gate_drift" in shaping) == (task == "franka_pick")
     for name in shaping:
         files = RunFiles(task, _other_config(base, name, demos))
         with pytest.raises(ResumeError, match=f"--{name.replace('_', '-')} is "):
