@@ -88,7 +88,11 @@ class Config(DaggerConfig):
     stack_align: float = arg(
         0.005, "--variant stack: the expert lowers a cube onto another only once within this of its spot (metres)"
     )
-    stack_release: float = arg(0.008, "--variant stack: and lets go of it only within this (metres)")
+    stack_release: float = arg(
+        0.008,
+        "--variant stack: and lets go of it only within this (metres); below --stack-align, a cube lowered "
+        "between the two is held there, and towers are lost (docs/studies/stack.md)",
+    )
     goal_mode: str = arg(
         "fixed",
         "fixed: the goal at (0.2, 0); random: a new goal on the table each episode (pick only)",
